@@ -1,0 +1,58 @@
+"""The single door to heavy optional imports (torch, open3d, model packages).
+
+``import anyimagenav`` must import none of them; a component that needs one
+calls :func:`require` at construction or first use, which raises
+:class:`~anyimagenav.errors.MissingDependencyError` naming the pip extra.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+from anyimagenav.errors import MissingDependencyError
+
+__all__ = ["is_available", "require"]
+
+# What to type to get a module when its extra alone is not the whole story.
+_INSTALL_HINTS: dict[str, str] = {
+    "vggt": "pip install 'vggt @ git+https://github.com/facebookresearch/vggt' "
+    "(not on the package index)",
+    "pi3": "pip install 'git+https://github.com/yyfz/Pi3' (not on the package index)",
+    "depth_anything_3": "pip install --no-deps depth-anything-3 && pip install 'anyimagenav[da3]'",
+}
+
+
+def require(module: str, *, extra: str, purpose: str) -> ModuleType:
+    """Import ``module`` or raise an error saying how to install it.
+
+    Args:
+        module: Dotted module name, e.g. ``"torch"`` or ``"open3d"``.
+        extra: The anyimagenav pip extra that installs it, e.g. ``"dinov2"``.
+        purpose: What the caller needs it for, shown in the message.
+
+    Returns:
+        The imported module.
+
+    Raises:
+        MissingDependencyError: If the module cannot be imported. The original
+            ``ImportError`` is chained as ``__cause__``.
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        top = module.split(".")[0]
+        hint = _INSTALL_HINTS.get(top, f"pip install 'anyimagenav[{extra}]'")
+        raise MissingDependencyError(
+            f"{purpose} needs the optional package '{top}', which could not be imported "
+            f"({exc}). Install it with: {hint}"
+        ) from exc
+
+
+def is_available(module: str) -> bool:
+    """Return whether ``module`` can be imported, without raising."""
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        return False
+    return True
