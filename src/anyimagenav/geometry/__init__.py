@@ -23,6 +23,7 @@ from anyimagenav.geometry.frames import (
     quat_wxyz_from_matrix,
     quat_xyzw_from_matrix,
 )
+from anyimagenav.geometry.sim3 import Sim3, Sim3Aligner, Sim3AlignerConfig, Sim3Alignment, umeyama
 from anyimagenav.geometry.transforms import (
     camera_yaw_pitch,
     compose,
@@ -40,6 +41,10 @@ from anyimagenav.geometry.transforms import (
 __all__ = [
     "OPENCV_FROM_OPENGL",
     "OURS_FROM_HABITAT",
+    "Sim3",
+    "Sim3Aligner",
+    "Sim3AlignerConfig",
+    "Sim3Alignment",
     "camera_yaw_pitch",
     "compose",
     "habitat_pose_to_ours",
@@ -61,6 +66,7 @@ __all__ = [
     "rot_y",
     "rot_z",
     "transform_points",
+    "umeyama",
     "unproject_depth",
     "unproject_pixels",
     "wrap_angle",
