@@ -1,0 +1,367 @@
+"""Occupancy, explored and traversable grids built from depth images and poses.
+
+Each :meth:`OccupancyMap.update` lifts the depth image to world points
+(:func:`anyimagenav.geometry.unproject_depth`) and
+
+1. marks as *obstacles* the cells holding points whose height above the floor
+   lies in a band (``obstacle_min_height_m`` .. ``obstacle_max_height_m``).
+   VLFM uses 0.61-0.88 m, which suits its Habitat scenes' furniture tops; the
+   default here is the agent's *body* band 0.1-1.0 m, which the built-in
+   scenes (walls, boxes, low furniture) need: anything the body would hit.
+2. marks as *explored* the field-of-view cone swept by one ray per image
+   column, cast on the grid from the camera up to that column's observed
+   range (capped at ``max_range_m``) and stopped at the first obstacle cell
+   (obstacle shadowing).
+3. derives the *traversable* grid: obstacles dilated by the agent radius;
+   unknown (unexplored) cells count as traversable, as SemExp does, so the
+   planner is optimistic about what it has not seen.
+
+Invalid depth pixels -- 0, negative, NaN or inf -- contribute nothing: no
+obstacle and no explored range (a column with no valid pixel sweeps nothing).
+:class:`~anyimagenav.types.Observation` already zeroes NaN/inf/negative depth.
+
+The map is sized from the config around the first pose (the agent may start
+anywhere) and grows in whole chunks when the agent nears its border.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav.geometry import unproject_depth
+from anyimagenav.mapping.grid import GridSpec, embed
+from anyimagenav.types import Observation
+
+__all__ = ["OccupancyMap", "OccupancyMapConfig", "disk_structure"]
+
+
+@dataclass(frozen=True, slots=True)
+class OccupancyMapConfig:
+    """Settings of :class:`OccupancyMap`."""
+
+    cell_m: float = 0.05
+    """Cell size in metres (5 cm, as SemExp)."""
+    initial_size_m: float = 24.0
+    """Side of the square map created around the first pose (24 m = 480 cells)."""
+    grow: bool = True
+    """Grow the map when the sensor range reaches its border (else clip)."""
+    grow_chunk_m: float = 4.0
+    """Growth granularity in metres (fewer, larger reallocations)."""
+    floor_z_m: float = 0.0
+    """World z of the floor; heights are measured from it (unless ``camera_height_m``)."""
+    camera_height_m: float | None = None
+    """If set, the floor is taken as camera z minus this at every step (robot-centric)."""
+    obstacle_min_height_m: float = 0.1
+    """Lowest height above the floor that counts as an obstacle (body band, see module)."""
+    obstacle_max_height_m: float = 1.0
+    """Highest height above the floor that counts as an obstacle (body band)."""
+    min_depth_m: float = 0.1
+    """Depth below this is treated as invalid (sensor near limit)."""
+    max_range_m: float = 5.0
+    """Points beyond this depth add no obstacle; explored rays stop here (VLFM: 5 m)."""
+    agent_radius_m: float = 0.18
+    """Obstacles are dilated by this to get the traversable grid."""
+    min_obstacle_hits: int = 1
+    """Points a cell needs (summed over steps) before it is an obstacle."""
+    pixel_stride: int = 1
+    """Use every ``pixel_stride``-th depth row and column for obstacles."""
+    ray_step_cells: float = 0.5
+    """Ray-marching step for the explored sweep, in cells."""
+
+    def __post_init__(self) -> None:
+        for name in ("cell_m", "initial_size_m", "grow_chunk_m", "max_range_m", "ray_step_cells"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"OccupancyMapConfig.{name} must be finite and > 0, got {v}")
+        if not math.isfinite(self.floor_z_m):
+            raise ConfigError(f"OccupancyMapConfig.floor_z_m must be finite, got {self.floor_z_m}")
+        if self.camera_height_m is not None and not math.isfinite(self.camera_height_m):
+            raise ConfigError("OccupancyMapConfig.camera_height_m must be finite or None")
+        if not self.obstacle_min_height_m < self.obstacle_max_height_m:
+            raise ConfigError(
+                "OccupancyMapConfig: need obstacle_min_height_m < obstacle_max_height_m, got "
+                f"{self.obstacle_min_height_m} and {self.obstacle_max_height_m}"
+            )
+        if not 0 <= self.min_depth_m < self.max_range_m:
+            raise ConfigError("OccupancyMapConfig: need 0 <= min_depth_m < max_range_m")
+        if not (math.isfinite(self.agent_radius_m) and self.agent_radius_m >= 0):
+            raise ConfigError("OccupancyMapConfig.agent_radius_m must be finite and >= 0")
+        if self.min_obstacle_hits < 1 or self.pixel_stride < 1:
+            raise ConfigError("OccupancyMapConfig: min_obstacle_hits and pixel_stride must be >= 1")
+
+
+class OccupancyMap:
+    """Persistent obstacle / explored / traversable grids in the world frame.
+
+    Args:
+        config: Settings; defaults to :class:`OccupancyMapConfig`.
+        spec: A fixed starting grid. Without it, the grid is created at the
+            first :meth:`update`, centred on the camera.
+
+    Example:
+        >>> occ = OccupancyMap()
+        >>> occ.update(observation)                     # doctest: +SKIP
+        >>> occ.traversable.shape == occ.spec.shape     # doctest: +SKIP
+        True
+    """
+
+    def __init__(self, config: OccupancyMapConfig | None = None, spec: GridSpec | None = None):
+        self.config = config if config is not None else OccupancyMapConfig()
+        if spec is not None and not math.isclose(spec.cell_m, self.config.cell_m):
+            raise ConfigError(f"spec.cell_m {spec.cell_m} != config.cell_m {self.config.cell_m}")
+        self._initial_spec = spec
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (a new episode)."""
+        self._spec: GridSpec | None = self._initial_spec
+        shape = self._spec.shape if self._spec is not None else (1, 1)
+        self._hits = np.zeros(shape, dtype=np.int32)
+        self._explored = np.zeros(shape, dtype=bool)
+        self._traversable: NDArray[np.bool_] | None = None
+        self.last_camera_xy: NDArray[np.float64] | None = None
+        """World (x, y) of the camera at the last update."""
+
+    # ------------------------------------------------------------------ state
+    @property
+    def spec(self) -> GridSpec:
+        """The current grid (changes when the map grows)."""
+        if self._spec is None:
+            raise ConfigError("OccupancyMap has no grid yet: call update() or pass spec=")
+        return self._spec
+
+    @property
+    def has_grid(self) -> bool:
+        """Whether the grid exists (after the first update, or a spec was given)."""
+        return self._spec is not None
+
+    @property
+    def obstacles(self) -> NDArray[np.bool_]:
+        """(rows, cols) bool: cells seen to hold an obstacle."""
+        return self._hits >= self.config.min_obstacle_hits
+
+    @property
+    def explored(self) -> NDArray[np.bool_]:
+        """(rows, cols) bool: cells swept by the field of view (or the agent's body)."""
+        return self._explored
+
+    @property
+    def obstacle_hits(self) -> NDArray[np.int32]:
+        """(rows, cols) int32: obstacle points accumulated per cell."""
+        return self._hits
+
+    @property
+    def traversable(self) -> NDArray[np.bool_]:
+        """(rows, cols) bool: not within ``agent_radius_m`` of an obstacle (unknown = free)."""
+        if self._traversable is None:
+            self._traversable = traversable_from_obstacles(
+                self.obstacles, self.config.agent_radius_m / self.config.cell_m
+            )
+        return self._traversable
+
+    @property
+    def known_free(self) -> NDArray[np.bool_]:
+        """(rows, cols) bool: explored and traversable."""
+        return self._explored & self.traversable
+
+    # ------------------------------------------------------------------ updates
+    def ensure_contains(self, xy_m: NDArray[np.float64], margin_m: float) -> None:
+        """Create or grow the grid so ``xy_m`` (N, 2) lies ``margin_m`` inside it."""
+        cfg = self.config
+        pts = np.atleast_2d(np.asarray(xy_m, dtype=np.float64))
+        if self._spec is None:
+            centre = pts.mean(axis=0)
+            size = max(cfg.initial_size_m, 2 * margin_m + float(np.ptp(pts, axis=0).max()))
+            self._set_spec(GridSpec.centered_at(centre, size, cfg.cell_m))
+            return
+        if not cfg.grow:
+            return
+        new = self._spec.grown_to_contain(pts, margin_m, cfg.grow_chunk_m)
+        if new is not self._spec:
+            self._set_spec(new)
+
+    def _set_spec(self, new: GridSpec) -> None:
+        old = self._spec
+        if old is None or self._hits.shape != old.shape:
+            self._hits = np.zeros(new.shape, dtype=np.int32)
+            self._explored = np.zeros(new.shape, dtype=bool)
+        else:
+            self._hits = embed(self._hits, old, new, 0)  # type: ignore[assignment]
+            self._explored = embed(self._explored, old, new, False)  # type: ignore[assignment]
+        self._spec = new
+        self._traversable = None
+
+    def update(self, observation: Observation) -> None:
+        """Fuse one RGB-D frame: obstacles, explored sweep, then invalidate traversable.
+
+        Args:
+            observation: The frame; its depth (0 = invalid) and ``world_from_cam`` are used.
+
+        Raises:
+            ShapeError: ``observation`` is not an :class:`~anyimagenav.types.Observation`.
+        """
+        if not isinstance(observation, Observation):
+            raise ShapeError("observation", "an anyimagenav.types.Observation", type(observation))
+        cfg = self.config
+        pose = observation.world_from_cam
+        cam_xy = pose[:2, 3].copy()
+        floor_z = (
+            pose[2, 3] - cfg.camera_height_m if cfg.camera_height_m is not None else cfg.floor_z_m
+        )
+        self.ensure_contains(cam_xy, cfg.max_range_m + 2 * cfg.cell_m)
+        spec = self.spec
+
+        depth = observation.depth_m
+        pts, pix = unproject_depth(depth, observation.intrinsics, pose, stride=cfg.pixel_stride)
+        d = depth[pix[:, 0], pix[:, 1]].astype(np.float64)
+        in_range = d >= cfg.min_depth_m
+        height = pts[:, 2] - floor_z
+        is_obst = (
+            in_range
+            & (d <= cfg.max_range_m)
+            & (height >= cfg.obstacle_min_height_m)
+            & (height <= cfg.obstacle_max_height_m)
+        )
+        if is_obst.any():
+            cells = spec.world_to_cell(pts[is_obst, :2])
+            ok = spec.contains(cells)
+            flat = cells[ok, 0] * spec.cols + cells[ok, 1]
+            self._hits += (
+                np.bincount(flat, minlength=spec.rows * spec.cols)
+                .reshape(spec.shape)
+                .astype(np.int32)
+            )
+
+        # Explored sweep: one ray per image column, range = farthest valid point's
+        # horizontal distance in that column (capped), shadowed by obstacle cells.
+        width = observation.width
+        col_range = np.zeros(width)
+        if in_range.any():
+            horiz = np.hypot(pts[in_range, 0] - cam_xy[0], pts[in_range, 1] - cam_xy[1])
+            horiz = np.minimum(horiz, cfg.max_range_m)
+            np.maximum.at(col_range, pix[in_range, 1], horiz)
+        # Columns skipped by the stride inherit their left neighbour's range.
+        if cfg.pixel_stride > 1:
+            idx = (np.arange(width) // cfg.pixel_stride) * cfg.pixel_stride
+            col_range = col_range[idx]
+        k = observation.intrinsics
+        rays_cam = np.stack(
+            [(np.arange(width) + 0.5 - k.cx) / k.fx, np.zeros(width), np.ones(width)], axis=1
+        )
+        dirs = (rays_cam @ pose[:3, :3].T)[:, :2]
+        norm = np.linalg.norm(dirs, axis=1)
+        use = (norm > 1e-6) & (col_range > 0)
+        if use.any():
+            sweep_explored(
+                self._explored,
+                self.obstacles,
+                spec,
+                cam_xy,
+                dirs[use] / norm[use, None],
+                col_range[use],
+                cfg.ray_step_cells * cfg.cell_m,
+            )
+        self.mark_explored_disk(cam_xy, max(cfg.agent_radius_m, cfg.cell_m))
+        self.last_camera_xy = cam_xy
+        self._traversable = None
+
+    def mark_explored_disk(self, xy_m: NDArray[np.float64], radius_m: float) -> None:
+        """Mark the cells whose centres lie within ``radius_m`` of ``xy_m`` as explored."""
+        spec = self.spec
+        mask = disk_mask(spec, np.asarray(xy_m, dtype=np.float64), radius_m)
+        if mask is not None:
+            (r0, r1, c0, c1), m = mask
+            self._explored[r0:r1, c0:c1] |= m
+
+
+def sweep_explored(
+    explored: NDArray[np.bool_],
+    obstacles: NDArray[np.bool_],
+    spec: GridSpec,
+    origin_xy: NDArray[np.float64],
+    dirs_xy: NDArray[np.float64],
+    ranges_m: NDArray[np.float64],
+    step_m: float,
+) -> None:
+    """Ray-march unit directions from ``origin_xy`` and mark cells explored in place.
+
+    Each ray stops at ``ranges_m[i]`` or at (and including) its first obstacle cell.
+
+    Args:
+        explored: (rows, cols) bool, updated in place.
+        obstacles: (rows, cols) bool shadowing cells.
+        spec: Grid of both arrays.
+        origin_xy: (2,) ray origin in metres.
+        dirs_xy: (R, 2) unit directions.
+        ranges_m: (R,) ray lengths in metres.
+        step_m: Sampling step along each ray.
+    """
+    if dirs_xy.shape[0] == 0:
+        return
+    t = np.arange(0.0, float(ranges_m.max()) + step_m, step_m)
+    xs = origin_xy[0] + dirs_xy[:, 0, None] * t[None, :]
+    ys = origin_xy[1] + dirs_xy[:, 1, None] * t[None, :]
+    ox, oy = spec.origin_xy_m
+    rows = np.floor((ys - oy) / spec.cell_m).astype(np.int64)
+    cols = np.floor((xs - ox) / spec.cell_m).astype(np.int64)
+    valid = (t[None, :] <= ranges_m[:, None]) & (rows >= 0) & (rows < spec.rows)
+    valid &= (cols >= 0) & (cols < spec.cols)
+    rows_c = np.clip(rows, 0, spec.rows - 1)
+    cols_c = np.clip(cols, 0, spec.cols - 1)
+    hit = obstacles[rows_c, cols_c] & valid
+    # Samples after the first obstacle along a ray are shadowed.
+    after_hit = np.cumsum(hit, axis=1) - hit > 0
+    keep = valid & ~after_hit
+    explored[rows_c[keep], cols_c[keep]] = True
+
+
+def disk_mask(
+    spec: GridSpec, centre_xy: NDArray[np.float64], radius_m: float
+) -> tuple[tuple[int, int, int, int], NDArray[np.bool_]] | None:
+    """Window ``(r0, r1, c0, c1)`` and the bool disk of cells (centres within radius).
+
+    Returns None when the disk misses the grid.
+    """
+    rc = spec.world_to_cell(centre_xy)
+    n = math.ceil(radius_m / spec.cell_m) + 1
+    r0, r1 = max(0, int(rc[0]) - n), min(spec.rows, int(rc[0]) + n + 1)
+    c0, c1 = max(0, int(rc[1]) - n), min(spec.cols, int(rc[1]) + n + 1)
+    if r0 >= r1 or c0 >= c1:
+        return None
+    ox, oy = spec.origin_xy_m
+    yc = oy + (np.arange(r0, r1) + 0.5) * spec.cell_m
+    xc = ox + (np.arange(c0, c1) + 0.5) * spec.cell_m
+    m = (xc[None, :] - centre_xy[0]) ** 2 + (yc[:, None] - centre_xy[1]) ** 2 <= radius_m**2
+    return (r0, r1, c0, c1), m
+
+
+def disk_structure(radius_cells: float) -> NDArray[np.bool_]:
+    """(2n+1, 2n+1) bool disk: offsets whose length is at most ``radius_cells``."""
+    n = max(0, math.floor(radius_cells))
+    off = np.arange(-n, n + 1)
+    return np.asarray((off[:, None] ** 2 + off[None, :] ** 2) <= radius_cells**2 + 1e-9)
+
+
+def traversable_from_obstacles(
+    obstacles: NDArray[np.bool_], radius_cells: float
+) -> NDArray[np.bool_]:
+    """Cells farther than ``radius_cells`` (centre to centre) from every obstacle cell.
+
+    Args:
+        obstacles: (rows, cols) bool.
+        radius_cells: Dilation radius in cells (agent radius / cell size).
+
+    Returns:
+        (rows, cols) bool traversable grid; unknown cells are traversable.
+    """
+    if radius_cells < 1 or not obstacles.any():
+        return np.asarray(~obstacles)
+    from scipy import ndimage
+
+    dil = ndimage.binary_dilation(obstacles, structure=disk_structure(radius_cells))
+    return np.asarray(~dil)
