@@ -375,6 +375,11 @@ class Sim3Alignment:
     """Human-readable notes on every flag raised (collinear, ill-conditioned...)."""
 
     @property
+    def scale(self) -> float:
+        """The composed transform's scale ``s`` (world metres per model unit)."""
+        return self.transform.scale
+
+    @property
     def n_views(self) -> int:
         """Number of frames N used for the alignment."""
         return int(self.residuals_m.shape[0])
@@ -405,40 +410,45 @@ class Sim3Alignment:
 
     def predicted_goal_error_m(
         self,
-        goal_pred: ArrayLike | None = None,
+        goal_world_from_cam: ArrayLike | None = None,
         *,
-        goal_world: ArrayLike | None = None,
+        goal_pred: ArrayLike | None = None,
     ) -> float:
         """A first-order estimate of the goal-position error, for gating.
 
-        Pass the goal in the model's frame (``goal_pred``, as the geometry
-        model returned it) or in the world after :meth:`apply`
-        (``goal_world``), as a (4, 4) pose or a (3,) position. With ``d`` the
-        distance from the reference centroid to the aligned goal, ``L`` =
-        :attr:`spread_m`, ``N`` views, ``r`` the position residual RMS and
-        ``rho`` the rotation residual RMS (radians), both with ``N - 1``
-        degrees of freedom (``r^2 = sum e_k^2 / (N - 1)``):
+        Pass the goal once, as a (4, 4) pose or a (3,) position: either in the
+        world after :meth:`apply` (``goal_world_from_cam``, positional) or in
+        the model's frame as the geometry model returned it (``goal_pred``).
+        With ``d`` the distance from the reference centroid to the aligned
+        goal, ``L`` = :attr:`spread_m`, ``N`` views, ``r`` the position
+        residual RMS and ``rho`` the rotation residual RMS (radians), both with
+        ``N - 1`` degrees of freedom (``r^2 = sum_k e_k^2 / (N - 1)``):
 
         ``err^2 = r^2 + (r^2 + d^2 rho^2 + [d^2 r^2 / L^2]) / N``
 
         The first ``r^2`` stands for the goal's own pose noise (taken equal to
-        a keyframe's), the rest for the alignment: translation at the
-        centroid, rotation error times lever arm ``d``, and (only when the
-        scale was estimated, bracketed) scale error ``~ r / L`` times ``d``.
-        A single view (no residual degrees of freedom) gives ``inf``.
+        a keyframe's), the rest for the alignment: translation error at the
+        centroid, rotation error times the lever arm ``d``, and (only when the
+        scale was estimated: the bracketed term) scale error ``~ r / L`` times
+        ``d``. A single view (no residual degrees of freedom) gives ``inf``.
 
         Returns:
             Predicted error in metres (finite and >= 0, or ``inf``).
 
         Raises:
             ShapeError: Neither or both arguments, or a wrong shape.
+            ConventionError: A (4, 4) goal that is not rigid.
         """
-        if (goal_pred is None) == (goal_world is None):
+        if (goal_pred is None) == (goal_world_from_cam is None):
             raise ShapeError(
-                "goal_pred", "exactly one of goal_pred or goal_world", "both or neither"
+                "goal_world_from_cam",
+                "exactly one of goal_world_from_cam or goal_pred",
+                "both or neither",
             )
         name, value = (
-            ("goal_pred", goal_pred) if goal_pred is not None else ("goal_world", goal_world)
+            ("goal_pred", goal_pred)
+            if goal_pred is not None
+            else ("goal_world_from_cam", goal_world_from_cam)
         )
         try:
             shape: tuple[int, ...] = np.asarray(value).shape
