@@ -11,6 +11,14 @@ from anyimagenav.localization.keyframes import (
     LongWindow,
     position_spread,
 )
+from anyimagenav.localization.localizer import (
+    LastMeterLocalizer,
+    LastMeterLocalizerConfig,
+    LocalizationQuality,
+    LocalizationResult,
+    depth_scale,
+)
+from anyimagenav.localization.refiner import PoseRefiner, PoseRefinerConfig
 from anyimagenav.localization.verifier import (
     GeometryVerifier,
     GeometryVerifierConfig,
@@ -26,8 +34,15 @@ __all__ = [
     "KeyframeMemory",
     "KeyframeMemoryConfig",
     "KeyframeWindow",
+    "LastMeterLocalizer",
+    "LastMeterLocalizerConfig",
+    "LocalizationQuality",
+    "LocalizationResult",
     "LongWindow",
+    "PoseRefiner",
+    "PoseRefinerConfig",
     "VerificationResult",
+    "depth_scale",
     "minmax_normalise",
     "position_spread",
     "s_conf_from_scores",
