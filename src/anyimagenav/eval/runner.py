@@ -1,0 +1,166 @@
+"""The unit of work: run one episode from a light, JSON-able description.
+
+An *episode runner* is any callable ``runner(episode, config, seed) -> dict``:
+
+- ``episode``: the episode record (a JSON-able dict with at least ``episode_id``),
+- ``config``: the run's JSON-able configuration (agent and simulator overrides,
+  task settings),
+- ``seed``: the per-episode seed from :func:`~anyimagenav.eval.seeds.episode_seed`,
+
+returning ``{"metrics": {...}, "failure": str | None, "geometry_calls": int,
+"steps": int, ...}``. Executors never pickle simulators or models: they ship the
+runner's *dotted path* (``"package.module:name"``) and each worker imports it and
+builds whatever it needs itself. If the name is a class, each worker makes one
+instance (no arguments) and calls it for every episode, so it may cache scenes.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from anyimagenav.errors import ConfigError
+from anyimagenav.eval.records import STATUS_ERROR, STATUS_OK, encode_record
+
+__all__ = [
+    "DEFAULT_RUNNER",
+    "WORKER_ENV",
+    "EpisodeRunner",
+    "EpisodeTask",
+    "execute_task",
+    "load_runner",
+]
+
+EpisodeRunner = Callable[[Mapping[str, Any], Mapping[str, Any], int], Mapping[str, Any]]
+"""``runner(episode, config, seed) -> result fields``."""
+
+DEFAULT_RUNNER = "anyimagenav.eval.agent_runner:AgentEpisodeRunner"
+"""The reference agent in the built-in simulator."""
+
+WORKER_ENV: dict[str, str] = {
+    # One BLAS/OpenMP thread per worker: N workers on N cores, no oversubscription
+    # (DESIGN.md section 5 measured 20-70x slowdowns from it on 2 cores).
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "NUMEXPR_NUM_THREADS": "1",
+    "VECLIB_MAXIMUM_THREADS": "1",
+    # Same string hashing in every worker.
+    "PYTHONHASHSEED": "0",
+}
+"""Environment given to process-pool and Ray workers before they import numpy."""
+
+# Runners already imported (and instantiated) in this process, by dotted path: a
+# per-worker cache so a class-based runner keeps its loaded scenes between episodes.
+_LOADED: dict[str, EpisodeRunner] = {}
+
+
+@dataclass(frozen=True, slots=True)
+class EpisodeTask:
+    """Everything a worker needs to run one episode; small and picklable."""
+
+    episode: dict[str, Any]
+    """The episode record (JSON-able, with ``episode_id``)."""
+    seed: int
+    """Per-episode seed."""
+    config: dict[str, Any] = field(default_factory=dict)
+    """The run's configuration (JSON-able)."""
+    runner: str = DEFAULT_RUNNER
+    """Dotted path of the episode runner, ``"package.module:name"``."""
+
+    @property
+    def episode_id(self) -> str:
+        """The episode's identifier."""
+        return str(self.episode["episode_id"])
+
+
+def load_runner(path: str) -> EpisodeRunner:
+    """Import the runner named by ``path`` (``"pkg.mod:name"`` or ``"pkg.mod.name"``).
+
+    A class is instantiated once per process; later calls return the same object.
+
+    Raises:
+        ConfigError: If the module or the name cannot be found, or is not callable.
+    """
+    cached = _LOADED.get(path)
+    if cached is not None:
+        return cached
+    if ":" in path:
+        mod_name, _, attr = path.partition(":")
+    else:
+        mod_name, _, attr = path.rpartition(".")
+    if not mod_name or not attr:
+        raise ConfigError(f"runner {path!r}: expected 'package.module:name'")
+    try:
+        module = importlib.import_module(mod_name)
+    except ImportError as exc:
+        raise ConfigError(f"runner {path!r}: cannot import {mod_name!r} ({exc})") from exc
+    obj = getattr(module, attr, None)
+    if obj is None or not callable(obj):
+        raise ConfigError(f"runner {path!r}: {mod_name!r} has no callable {attr!r}")
+    runner: EpisodeRunner = obj() if isinstance(obj, type) else obj
+    _LOADED[path] = runner
+    return runner
+
+
+def _episode_meta(episode: Mapping[str, Any]) -> dict[str, Any]:
+    return {
+        "task": episode.get("task"),
+        "difficulty": episode.get("difficulty"),
+        "scene_id": episode.get("scene_id"),
+    }
+
+
+def execute_task(task: EpisodeTask) -> dict[str, Any]:
+    """Run one episode and return its result record; never raises for the episode.
+
+    Any ``Exception`` from the runner (a broken scene, a backend fault) becomes a
+    record with ``status="error"`` and the traceback, so the run goes on.
+    ``SystemExit`` and ``KeyboardInterrupt`` propagate: they stop the run.
+
+    Args:
+        task: The episode, its seed, the config and the runner's dotted path.
+
+    Returns:
+        The record described in :mod:`anyimagenav.eval.records`.
+    """
+    record: dict[str, Any] = {"episode_id": task.episode_id, "seed": int(task.seed)}
+    record.update(_episode_meta(task.episode))
+    record["worker"] = f"pid:{os.getpid()}"
+    t0 = time.perf_counter()
+    try:
+        runner = load_runner(task.runner)
+        out = dict(runner(task.episode, task.config, int(task.seed)))
+        body: dict[str, Any] = {
+            "status": STATUS_OK,
+            "metrics": dict(out.pop("metrics", {})),
+            "failure": out.pop("failure", None),
+            "geometry_calls": int(out.pop("geometry_calls", 0)),
+            "steps": int(out.pop("steps", 0)),
+            "error": None,
+        }
+        extra = out.pop("extra", None)
+        if out:
+            body["extra"] = {**(extra or {}), **out}
+        elif extra is not None:
+            body["extra"] = extra
+        encode_record(body)  # fail here (as an episode error) on NaN or non-JSON values
+        record.update(body)
+    except Exception:
+        record.update(
+            {
+                "status": STATUS_ERROR,
+                "metrics": {},
+                "failure": None,
+                "geometry_calls": 0,
+                "steps": 0,
+                "error": traceback.format_exc(),
+            }
+        )
+    record["wall_time_s"] = round(time.perf_counter() - t0, 6)
+    return record

@@ -1,0 +1,75 @@
+"""A cheap, deterministic stand-in episode runner for testing the harness.
+
+It plays no episode: its metrics are drawn from the per-episode seed, so any
+executor, worker count or order must reproduce them exactly. Use it to check a
+cluster setup or a results pipeline in seconds::
+
+    anyimagenav eval --episodes eps.json --out out \\
+        --runner anyimagenav.eval.synthetic:SyntheticRunner
+
+Behaviour is set under ``config["synthetic"]``:
+
+- ``fail_ids``: episode ids that raise (to exercise ``status="error"``),
+- ``sleep_s``: seconds to sleep per episode (to exercise kills and resume),
+- ``busy_iters``: a fixed amount of pure-Python CPU work per episode (throughput),
+- ``exit_after``: raise ``SystemExit`` before the episode after this many in one
+  process (a crash half-way).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from anyimagenav.eval.records import FAILURE_LABELS
+
+__all__ = ["SyntheticRunner"]
+
+
+class SyntheticRunner:
+    """``runner(episode, config, seed) -> result`` with seeded fake metrics."""
+
+    def __init__(self) -> None:
+        self.episodes_run = 0
+
+    def __call__(
+        self, episode: Mapping[str, Any], config: Mapping[str, Any], seed: int
+    ) -> dict[str, Any]:
+        opts: Mapping[str, Any] = config.get("synthetic", {}) or {}
+        exit_after = opts.get("exit_after")
+        if exit_after is not None and self.episodes_run >= int(exit_after):
+            raise SystemExit(f"synthetic runner: exit after {exit_after} episodes")
+        self.episodes_run += 1
+        episode_id = str(episode["episode_id"])
+        if episode_id in set(map(str, opts.get("fail_ids", ()))):
+            raise RuntimeError(f"synthetic failure in episode {episode_id}")
+        if float(opts.get("sleep_s", 0.0)) > 0:
+            time.sleep(float(opts["sleep_s"]))
+        acc = 0
+        for i in range(int(opts.get("busy_iters", 0))):
+            acc = (acc * 31 + i) % 1000003
+        rng = np.random.default_rng(seed)
+        geodesic = float(episode.get("geodesic_distance_m", 2.0 + 6.0 * rng.random()))
+        eps_pos = float(rng.gamma(1.5, 0.15))
+        eps_head = float(min(180.0, rng.gamma(1.2, 2.0)))
+        success = eps_pos <= 1.0 and rng.random() < 0.9
+        path = geodesic * float(1.0 + rng.gamma(2.0, 0.3))
+        spl = geodesic / max(geodesic, path) if success else 0.0
+        failure = None if success else FAILURE_LABELS[int(rng.integers(len(FAILURE_LABELS)))]
+        return {
+            "metrics": {
+                "success": float(success),
+                "spl": spl,
+                "eps_pos_m": eps_pos,
+                "eps_head_deg": eps_head,
+                "geodesic_distance_m": geodesic,
+                "path_length_m": path,
+            },
+            "failure": failure,
+            "geometry_calls": int(rng.integers(0, 12)),
+            "steps": int(rng.integers(20, 500)),
+            "extra": {"busy": acc},
+        }
