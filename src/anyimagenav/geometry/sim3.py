@@ -568,15 +568,15 @@ class Sim3Aligner:
                 raise DegenerateInputError(
                     f"align: needs at least 2 frames to estimate the scale, got {n}; pass scale="
                 )
-            if _is_coincident(x, spread_x):
-                raise DegenerateInputError(
-                    "align: predicted camera centres are coincident (zero variance); "
-                    "the scale is undetermined; pass scale="
-                )
             if _is_coincident(y, spread_y):
                 raise DegenerateInputError(
                     "align: reference camera centres are coincident (zero variance: the "
                     "agent did not move); the scale is undetermined; pass scale="
+                )
+            if _is_coincident(x, spread_x):
+                raise DegenerateInputError(
+                    "align: predicted camera centres are coincident (zero variance); "
+                    "the scale is undetermined; pass scale="
                 )
         if not cfg.orientation_correction:
             if n < 3:
