@@ -12,14 +12,16 @@ Behaviour is set under ``config["synthetic"]``:
 - ``fail_ids``: episode ids that raise (to exercise ``status="error"``),
 - ``sleep_s``: seconds to sleep per episode (to exercise kills and resume),
 - ``busy_iters``: a fixed amount of pure-Python CPU work per episode (throughput),
-- ``exit_after``: raise ``SystemExit`` before the episode after this many in one
-  process (a crash half-way).
+- ``crash_once_at`` and ``crash_marker``: the first time episode ``crash_once_at``
+  starts, create the file ``crash_marker`` and raise ``SystemExit`` (a crash
+  half-way, once: a resumed run with the same config goes through).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,11 +41,14 @@ class SyntheticRunner:
         self, episode: Mapping[str, Any], config: Mapping[str, Any], seed: int
     ) -> dict[str, Any]:
         opts: Mapping[str, Any] = config.get("synthetic", {}) or {}
-        exit_after = opts.get("exit_after")
-        if exit_after is not None and self.episodes_run >= int(exit_after):
-            raise SystemExit(f"synthetic runner: exit after {exit_after} episodes")
-        self.episodes_run += 1
         episode_id = str(episode["episode_id"])
+        crash_at = opts.get("crash_once_at")
+        if crash_at is not None and str(crash_at) == episode_id:
+            marker = Path(str(opts["crash_marker"]))
+            if not marker.exists():
+                marker.touch()
+                raise SystemExit(f"synthetic runner: crash at episode {episode_id}")
+        self.episodes_run += 1
         if episode_id in set(map(str, opts.get("fail_ids", ()))):
             raise RuntimeError(f"synthetic failure in episode {episode_id}")
         if float(opts.get("sleep_s", 0.0)) > 0:
