@@ -1,0 +1,356 @@
+"""The paper's occlusion-aware, clearance-aware FMM local policy (Eq. 6).
+
+Per call:
+
+1. Clearance of every cell: the Euclidean distance transform (EDT) to the
+   nearest obstacle cell. Cells are squares, so the distance from a cell
+   centre to the *edge* of an obstacle cell is used: ``EDT_centres - cell_m/2``
+   (a 7-cell gap, 0.35 m wide, then has 0.175 m clearance at its centre,
+   which is below ``r_agent = 0.18``, as it should be).
+2. Hard exclusion: cells with clearance below ``r_agent`` are removed from the
+   motion domain and from the candidate set ("the agent cannot physically
+   traverse a gap narrower than its own body").
+3. The FMM geodesic distance ``d`` to the goal region (the target cell dilated
+   by ``goal_radius_m``) through the remaining cells.
+4. Candidates: cells on a ring of radius ``step_m`` around the agent (SemExp's
+   5-cell ring at 5 cm), plus goal cells inside it. With ``require_progress``
+   only candidates with ``d(c) < d(agent)`` compete, so the clearance bonus
+   can never pull the agent backwards or make it oscillate (the paper leaves
+   the candidate set open; without this, ``w_obs = 1 m`` outweighs the 0.25 m
+   of progress a ring can offer).
+5. Eq. 6: ``d~(c) = d(c) - w_obs * min(EDT(c), r_safe) / r_safe``; the argmin
+   is the short-term waypoint, turned into a discrete action.
+
+Speed: the EDT and the FMM run on a window around the start and the target
+(``window_margin_m``), widened to the full map only when the window holds no
+path. The returned ``distance_field`` lives on ``PlanResult.spec`` (the window).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from anyimagenav.errors import ConfigError
+from anyimagenav.mapping.grid import GridSpec
+from anyimagenav.planning.fmm import (
+    GridKind,
+    _check_inputs,
+    _disk_cells,
+    _failure,
+    _inside,
+    _paint_disk,
+    _rollout,
+    geodesic_distance_field,
+    ring_offsets,
+)
+from anyimagenav.planning.result import PlanResult, PlanStatus
+
+__all__ = [
+    "SafeFMMPlanner",
+    "SafeFMMPlannerConfig",
+    "clearance_adjusted_cost",
+    "clearance_m",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class SafeFMMPlannerConfig:
+    """Settings of :class:`SafeFMMPlanner` (paper Eq. 6 and SemExp-compatible defaults)."""
+
+    agent_radius_m: float = 0.18
+    """Hard exclusion: cells closer than this to an obstacle are never waypoints (r_agent)."""
+    safe_radius_m: float = 0.5
+    """Clearance beyond this earns the full bonus (Eq. 6, r_safe)."""
+    obstacle_weight: float = 1.0
+    """w_obs in Eq. 6, in metres of geodesic distance."""
+    step_m: float = 0.25
+    """Radius of the candidate ring around the agent (SemExp: 5 cells of 5 cm)."""
+    goal_radius_m: float = 0.5
+    """The target is dilated by this into the goal region (SemExp: 10 cells)."""
+    stop_distance_m: float = 0.25
+    """``reached`` when the geodesic distance to the goal region is at most this (SemExp: 5 cells)."""
+    turn_angle_deg: float = 30.0
+    """The agent's turn increment; it moves forward when within half of it of the waypoint."""
+    require_progress: bool = True
+    """Only candidates closer (geodesically) to the goal than the agent compete in Eq. 6."""
+    window_margin_m: float | None = 3.0
+    """Plan on the start/target bounding box grown by this (None: always the full map)."""
+    time_budget_s: float | None = None
+    """Report TIMEOUT (with the result still filled in) when planning takes longer."""
+    max_path_steps: int = 2000
+    """Cap on the rolled-out path's waypoint count."""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.agent_radius_m < self.safe_radius_m:
+            raise ConfigError("SafeFMMPlannerConfig: need 0 < agent_radius_m < safe_radius_m")
+        for name in ("obstacle_weight", "goal_radius_m", "stop_distance_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"SafeFMMPlannerConfig.{name} must be finite and >= 0, got {v}")
+        if not (math.isfinite(self.step_m) and self.step_m > 0):
+            raise ConfigError("SafeFMMPlannerConfig.step_m must be finite and > 0")
+        if not 0 < self.turn_angle_deg < 180:
+            raise ConfigError("SafeFMMPlannerConfig.turn_angle_deg must be in (0, 180)")
+        if self.window_margin_m is not None and not (
+            math.isfinite(self.window_margin_m) and self.window_margin_m >= 0
+        ):
+            raise ConfigError("SafeFMMPlannerConfig.window_margin_m must be >= 0 or None")
+        if self.time_budget_s is not None and not self.time_budget_s > 0:
+            raise ConfigError("SafeFMMPlannerConfig.time_budget_s must be > 0 or None")
+        if self.max_path_steps < 1:
+            raise ConfigError("SafeFMMPlannerConfig.max_path_steps must be >= 1")
+
+
+def clearance_m(obstacles: NDArray[np.bool_], cell_m: float) -> NDArray[np.float64]:
+    """Distance (metres) from each cell centre to the nearest obstacle cell's edge.
+
+    Args:
+        obstacles: (rows, cols) bool.
+        cell_m: Cell size in metres.
+
+    Returns:
+        (rows, cols) float64: 0 on obstacle cells, ``EDT_centres * cell_m - cell_m / 2``
+        elsewhere, ``inf`` everywhere when there is no obstacle.
+    """
+    if not obstacles.any():
+        return np.full(obstacles.shape, np.inf)
+    from scipy import ndimage
+
+    edt = np.asarray(ndimage.distance_transform_edt(~obstacles), dtype=np.float64) * cell_m
+    return np.where(obstacles, 0.0, edt - 0.5 * cell_m)
+
+
+def clearance_adjusted_cost(
+    d: NDArray[np.float64] | float,
+    clearance: NDArray[np.float64] | float,
+    obstacle_weight: float,
+    safe_radius_m: float,
+) -> NDArray[np.float64]:
+    """Eq. 6: ``d~ = d - w_obs * min(EDT, r_safe) / r_safe`` (elementwise)."""
+    c = np.minimum(np.asarray(clearance, dtype=np.float64), safe_radius_m) / safe_radius_m
+    return np.asarray(np.asarray(d, dtype=np.float64) - obstacle_weight * c)
+
+
+class SafeFMMPlanner:
+    """Clearance-aware FMM local policy (paper Eq. 6); see the module docstring.
+
+    Example:
+        >>> planner = SafeFMMPlanner()
+        >>> res = planner.plan(occ.obstacles, occ.spec, xy, yaw, frontier_xy)  # doctest: +SKIP
+        >>> res.status, res.action                                              # doctest: +SKIP
+    """
+
+    def __init__(self, config: SafeFMMPlannerConfig | None = None) -> None:
+        self.config = config if config is not None else SafeFMMPlannerConfig()
+
+    # ------------------------------------------------------------------ helpers
+    def _clearance(
+        self, obstacles: NDArray[np.bool_], cell_m: float, grid_kind: GridKind
+    ) -> NDArray[np.float64]:
+        clear = clearance_m(obstacles, cell_m)
+        if grid_kind == "traversable":
+            # The traversable grid is already inflated by r_agent: add it back.
+            clear = np.where(obstacles, 0.0, clear + self.config.agent_radius_m)
+        return clear
+
+    def distance_from(
+        self,
+        grid: NDArray[np.bool_],
+        spec: GridSpec,
+        xy: ArrayLike,
+        *,
+        grid_kind: GridKind = "obstacles",
+        max_distance_m: float | None = None,
+    ) -> NDArray[np.float64]:
+        """Geodesic distance (metres) from ``xy`` to every cell through non-excluded cells.
+
+        This is the frontier scorer's ``D``: the same domain the planner moves in.
+        The start's own exclusion disk (radius ``agent_radius_m``) is opened so an
+        agent standing close to a wall still gets finite distances.
+
+        Args:
+            grid: (rows, cols) bool obstacles (or traversable, see ``grid_kind``).
+            spec: Grid of ``grid``.
+            xy: (2,) world (x, y) of the source (the agent).
+            grid_kind: What ``grid`` holds.
+            max_distance_m: Stop marching beyond this (cells farther are ``inf``).
+
+        Returns:
+            (rows, cols) float64 metres, ``inf`` where unreachable.
+        """
+        obstacles, _start, _, start_rc, _ = _check_inputs(grid, spec, xy, 0.0, xy, grid_kind)
+        cfg = self.config
+        safe = (
+            self._clearance(obstacles, spec.cell_m, grid_kind) >= cfg.agent_radius_m
+        ) & ~obstacles
+        _paint_disk(safe, start_rc, cfg.agent_radius_m / spec.cell_m, value=True, keep=~obstacles)
+        src = np.zeros(spec.shape, dtype=bool)
+        src[start_rc[0], start_rc[1]] = True
+        return geodesic_distance_field(safe, src, spec.cell_m, max_distance=max_distance_m)
+
+    def plan(
+        self,
+        grid: NDArray[np.bool_],
+        spec: GridSpec,
+        start_xy: ArrayLike,
+        start_yaw_rad: float,
+        target_xy: ArrayLike,
+        *,
+        grid_kind: GridKind = "obstacles",
+    ) -> PlanResult:
+        """Plan one step from ``start_xy`` toward ``target_xy`` (Eq. 6).
+
+        Args:
+            grid: (rows, cols) bool on ``spec``: obstacles (True = blocked; unknown
+                cells False, e.g. ``OccupancyMap.obstacles``) or, with
+                ``grid_kind="traversable"``, True = free (already inflated by r_agent).
+            spec: The grid's :class:`GridSpec`.
+            start_xy: (2,) agent world (x, y) in metres.
+            start_yaw_rad: Agent heading, counter-clockwise from +X.
+            target_xy: (2,) target world (x, y) in metres.
+            grid_kind: What ``grid`` holds.
+
+        Returns:
+            A :class:`PlanResult`; never None, never an exception for an unreachable target.
+
+        Raises:
+            ShapeError: ``grid`` is not a 2-D bool array of ``spec.shape``.
+            DegenerateInputError: Non-finite ``start_xy``/``start_yaw_rad``/``target_xy``,
+                or either point outside the map.
+        """
+        t0 = time.perf_counter()
+        cfg = self.config
+        obstacles, start, _target, start_rc, target_rc = _check_inputs(
+            grid, spec, start_xy, start_yaw_rad, target_xy, grid_kind
+        )
+        if obstacles[start_rc[0], start_rc[1]]:
+            return _failure(PlanStatus.START_OCCUPIED, start, start_yaw_rad, "start is an obstacle")
+        result = self._plan_window(
+            obstacles, spec, start, start_yaw_rad, start_rc, target_rc, grid_kind, t0, full=False
+        )
+        if result.status is PlanStatus.NO_VALID_PATH and result.diagnostics.get("windowed"):
+            result = self._plan_window(
+                obstacles, spec, start, start_yaw_rad, start_rc, target_rc, grid_kind, t0, full=True
+            )
+        elapsed = time.perf_counter() - t0
+        diag = dict(result.diagnostics)
+        diag["plan_ms"] = elapsed * 1e3
+        result = dataclasses.replace(result, diagnostics=diag)
+        if cfg.time_budget_s is not None and elapsed > cfg.time_budget_s:
+            result = dataclasses.replace(
+                result,
+                status=PlanStatus.TIMEOUT,
+                message=f"planning took {elapsed * 1e3:.1f} ms > budget "
+                f"{cfg.time_budget_s * 1e3:.1f} ms ({result.status.value})",
+            )
+        return result
+
+    def _plan_window(
+        self,
+        obstacles: NDArray[np.bool_],
+        spec: GridSpec,
+        start: NDArray[np.float64],
+        start_yaw_rad: float,
+        start_rc: NDArray[np.int64],
+        target_rc: NDArray[np.int64],
+        grid_kind: GridKind,
+        t0: float,
+        *,
+        full: bool,
+    ) -> PlanResult:
+        cfg = self.config
+        cell = spec.cell_m
+        windowed = False
+        r0, r1, c0, c1 = 0, spec.rows, 0, spec.cols
+        if not full and cfg.window_margin_m is not None:
+            pad = (
+                math.ceil((cfg.window_margin_m + cfg.safe_radius_m + cfg.goal_radius_m) / cell) + 1
+            )
+            r0 = max(0, int(min(start_rc[0], target_rc[0])) - pad)
+            r1 = min(spec.rows, int(max(start_rc[0], target_rc[0])) + pad + 1)
+            c0 = max(0, int(min(start_rc[1], target_rc[1])) - pad)
+            c1 = min(spec.cols, int(max(start_rc[1], target_rc[1])) + pad + 1)
+            windowed = (r1 - r0, c1 - c0) != spec.shape
+        wspec = spec.grown(-r0, -(spec.rows - r1), -c0, -(spec.cols - c1))
+        obst = obstacles[r0:r1, c0:c1]
+        s_rc = start_rc - np.array([r0, c0])
+        g_rc = target_rc - np.array([r0, c0])
+
+        clear = self._clearance(obst, cell, grid_kind)
+        safe = (clear >= cfg.agent_radius_m) & ~obst
+        goal = _disk_cells(wspec.shape, g_rc, cfg.goal_radius_m / cell) & safe
+        if not goal.any():
+            return _failure(
+                PlanStatus.GOAL_OCCUPIED,
+                start,
+                start_yaw_rad,
+                f"no cell within {cfg.goal_radius_m} m of the target has "
+                f"{cfg.agent_radius_m} m clearance",
+            )
+        dist = geodesic_distance_field(safe, goal, cell)
+        fmm_ms = (time.perf_counter() - t0) * 1e3
+        bonus = cfg.obstacle_weight * np.minimum(clear, cfg.safe_radius_m) / cfg.safe_radius_m
+        cost = dist - bonus  # Eq. 6 on every cell; inf stays inf
+        step_cells = max(1, round(cfg.step_m / cell))
+        ring = ring_offsets(step_cells)
+        inner = _disk_offsets(step_cells)
+        shape = wspec.shape
+
+        def choose(rc: NDArray[np.int64]) -> NDArray[np.int64] | None:
+            cand = rc[None, :] + ring
+            near = rc[None, :] + inner
+            near = near[_inside(near, shape)]
+            near = near[goal[near[:, 0], near[:, 1]]]  # goal cells inside the ring
+            cand = np.concatenate([cand[_inside(cand, shape)], near])
+            if cand.shape[0] == 0:
+                return None
+            d = dist[cand[:, 0], cand[:, 1]]
+            ok = np.isfinite(d)  # hard exclusion: excluded cells have d = inf
+            if not ok.any():
+                return None
+            cand, d = cand[ok], d[ok]
+            if cfg.require_progress:
+                here = float(dist[rc[0], rc[1]])
+                if math.isfinite(here):
+                    prog = d < here - 1e-9
+                    if prog.any():
+                        cand, d = cand[prog], d[prog]
+            c = cost[cand[:, 0], cand[:, 1]]
+            return np.asarray(cand[int(np.argmin(c))], dtype=np.int64)
+
+        no_cand = (
+            PlanStatus.START_OCCUPIED
+            if clear[s_rc[0], s_rc[1]] < cfg.agent_radius_m
+            else PlanStatus.NO_VALID_PATH
+        )
+        result = _rollout(
+            choose,
+            dist,
+            wspec,
+            start,
+            s_rc,
+            start_yaw_rad,
+            cfg.stop_distance_m,
+            math.radians(cfg.turn_angle_deg) / 2.0,
+            cfg.max_path_steps,
+            fmm_ms,
+            no_candidate_status=no_cand,
+            goal=goal,
+        )
+        diag = dict(result.diagnostics)
+        diag["windowed"] = float(windowed)
+        diag["window_cells"] = float(wspec.rows * wspec.cols)
+        return dataclasses.replace(result, diagnostics=diag)
+
+
+def _disk_offsets(radius_cells: int) -> NDArray[np.int64]:
+    off = np.arange(-radius_cells, radius_cells + 1)
+    dr, dc = np.meshgrid(off, off, indexing="ij")
+    keep = dr**2 + dc**2 <= radius_cells**2
+    return np.stack([dr[keep], dc[keep]], axis=1).astype(np.int64)

@@ -1,0 +1,256 @@
+"""Geodesic fields, SafeFMMPlanner (Eq. 6) and the plain SemExp FMMPlanner."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from anyimagenav.actions import DiscreteAction
+from anyimagenav.errors import ConfigError, DegenerateInputError, ShapeError
+from anyimagenav.mapping import GridSpec
+from anyimagenav.planning import (
+    FMMPlanner,
+    PlanStatus,
+    SafeFMMPlanner,
+    SafeFMMPlannerConfig,
+    clearance_adjusted_cost,
+    clearance_m,
+    geodesic_distance_field,
+    ring_offsets,
+)
+
+CELL = 0.05
+
+
+def empty(w_m: float, h_m: float) -> tuple[NDArray[np.bool_], GridSpec]:
+    spec = GridSpec((0.0, 0.0), CELL, (round(h_m / CELL), round(w_m / CELL)))
+    return np.zeros(spec.shape, dtype=bool), spec
+
+
+def fill_box(
+    obst: NDArray[np.bool_], spec: GridSpec, x0: float, x1: float, y0: float, y1: float
+) -> None:
+    """Mark cells whose centres lie in [x0, x1) x [y0, y1)."""
+    xc = spec.origin_xy_m[0] + (np.arange(spec.cols) + 0.5) * spec.cell_m
+    yc = spec.origin_xy_m[1] + (np.arange(spec.rows) + 0.5) * spec.cell_m
+    obst[np.ix_((yc >= y0) & (yc < y1), (xc >= x0) & (xc < x1))] = True
+
+
+# ---------------------------------------------------------------- geodesic field
+def test_geodesic_field_axis_distances_and_detour() -> None:
+    free = np.ones((5, 7), dtype=bool)
+    src = np.zeros_like(free)
+    src[2, 0] = True
+    d = geodesic_distance_field(free, src, 0.5)
+    np.testing.assert_allclose(d[2, :4], [0.0, 0.5, 1.0, 1.5], atol=1e-9)
+    # A wall with a closed column: the far side is unreachable -> inf, not masked.
+    free[:, 3] = False
+    d = geodesic_distance_field(free, src, 0.5)
+    assert np.isinf(d[:, 3:]).all()
+    assert np.isfinite(d[:, :3]).all()
+
+
+def test_geodesic_field_degenerate_inputs_are_defined() -> None:
+    free = np.zeros((4, 4), dtype=bool)  # fully blocked
+    src = np.zeros_like(free)
+    src[1, 1] = True
+    assert np.isinf(geodesic_distance_field(free, src)).all()
+    free[:] = True
+    assert np.isinf(geodesic_distance_field(free, np.zeros_like(free))).all()  # no source
+    d = geodesic_distance_field(free, np.ones_like(free))  # everything is a source
+    assert (d == 0).all()
+    near = geodesic_distance_field(free, src, 1.0, max_distance=1.5)
+    assert near[1, 2] == pytest.approx(1.0) and np.isinf(near[3, 3])
+    with pytest.raises(ShapeError, match="sources"):
+        geodesic_distance_field(free, np.ones((3, 3), dtype=bool))
+    with pytest.raises(ShapeError, match="free"):
+        geodesic_distance_field(free.astype(np.uint8), src)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError):
+        geodesic_distance_field(free, src, 0.0)
+
+
+# ---------------------------------------------------------------- Eq. 6 by hand
+def test_eq6_clearance_adjusted_cost_by_hand() -> None:
+    d = np.array([2.0, 1.9, 1.8, 1.7])
+    clear = np.array([0.6, 0.25, 0.1, 0.0])
+    # d~ = d - 1.0 * min(clear, 0.5) / 0.5
+    np.testing.assert_allclose(clearance_adjusted_cost(d, clear, 1.0, 0.5), [1.0, 1.4, 1.6, 1.7])
+    # The full bonus caps at r_safe: more clearance earns nothing more.
+    assert clearance_adjusted_cost(1.0, 5.0, 0.3, 0.5) == pytest.approx(0.7)
+
+
+def test_clearance_is_distance_to_obstacle_cell_edge() -> None:
+    obst = np.zeros((5, 9), dtype=bool)
+    obst[2, 0] = True
+    c = clearance_m(obst, 0.05)
+    assert c[2, 0] == 0.0
+    assert c[2, 3] == pytest.approx(3 * 0.05 - 0.025)
+    assert c[0, 2] == pytest.approx(math.hypot(2, 2) * 0.05 - 0.025)
+    assert np.isinf(clearance_m(np.zeros((2, 2), dtype=bool), 0.05)).all()
+
+
+def test_eq6_planner_prefers_clearance_among_progressing_candidates() -> None:
+    # Agent 0.25 m from a wall along +X, target far ahead along the wall.
+    # Plain argmin of d takes the ring cell straight toward the target;
+    # Eq. 6 trades a little progress for the clearance bonus (moves off the wall).
+    obst, spec = empty(6.0, 3.0)
+    fill_box(obst, spec, 0.0, 6.0, 0.0, 0.5)  # wall, top edge at y = 0.5
+    start, target = np.array([0.5, 0.775]), np.array([5.5, 0.775])
+    safe = SafeFMMPlanner().plan(obst, spec, start, 0.0, target)
+    plain = SafeFMMPlanner(SafeFMMPlannerConfig(obstacle_weight=0.0)).plan(
+        obst, spec, start, 0.0, target
+    )
+    assert safe.ok and plain.ok
+    assert plain.waypoint_xy[1] == pytest.approx(0.775, abs=0.051)  # straight ahead
+    assert safe.waypoint_xy[1] > plain.waypoint_xy[1] + 0.1  # away from the wall
+    # And the chosen cell is the Eq. 6 argmin over the progressing ring cells.
+    f = safe.distance_field
+    assert f is not None and safe.spec is not None
+    rc = safe.spec.world_to_cell(safe.waypoint_xy)
+    clear = clearance_m(obst, CELL)
+    s_rc = spec.world_to_cell(start)
+    ring = s_rc + ring_offsets(5)
+    d = f[ring[:, 0], ring[:, 1]]
+    ok = np.isfinite(d) & (d < f[s_rc[0], s_rc[1]])
+    cost = clearance_adjusted_cost(d[ok], clear[ring[ok, 0], ring[ok, 1]], 1.0, 0.5)
+    assert tuple(ring[ok][int(np.argmin(cost))]) == tuple(rc)
+
+
+# ---------------------------------------------------------------- gap and corridor
+def gap_map() -> tuple[NDArray[np.bool_], GridSpec]:
+    """A wall at x = 3.0-3.2 m with a 7-cell (0.35 m < 2 r_agent) gap at y = 1 m and a
+    1.2 m opening at y = 2.6-3.8 m."""
+    obst, spec = empty(6.0, 4.0)
+    fill_box(obst, spec, 3.0, 3.2, 0.0, 4.0)
+    free = np.zeros_like(obst)
+    fill_box(free, spec, 3.0, 3.2, 0.825, 1.175)
+    fill_box(free, spec, 3.0, 3.2, 2.6, 3.8)
+    obst &= ~free
+    assert (~obst[:, 61]).sum() == 7 + 24
+    return obst, spec
+
+
+def crosses(path: NDArray[np.float64], y_lo: float, y_hi: float) -> bool:
+    """Whether the path crosses x in [3.0, 3.2] with y in [y_lo, y_hi]."""
+    seg = path[(path[:, 0] >= 2.95) & (path[:, 0] <= 3.25)]
+    return bool(((seg[:, 1] >= y_lo) & (seg[:, 1] <= y_hi)).any())
+
+
+def test_safe_planner_never_uses_gap_narrower_than_body_plain_does() -> None:
+    obst, spec = gap_map()
+    start, target = np.array([1.5, 1.0]), np.array([4.5, 1.0])
+    plain = FMMPlanner().plan(obst, spec, start, 0.0, target)
+    assert plain.ok and crosses(plain.path_xy, 0.8, 1.2)
+    safe = SafeFMMPlanner().plan(obst, spec, start, 0.0, target)
+    assert safe.ok
+    assert not crosses(safe.path_xy, 0.0, 2.55)
+    assert crosses(safe.path_xy, 2.6, 3.8)
+    # Its distance field is inf in the gap (hard exclusion), finite at the opening.
+    f, fspec = safe.distance_field, safe.spec
+    assert f is not None and fspec is not None
+    g = fspec.world_to_cell([3.1, 1.0])
+    assert np.isinf(f[g[0], g[1]])
+    assert safe.cost_m > plain.cost_m
+
+
+def test_safe_planner_keeps_r_safe_clearance_in_a_1_2m_corridor() -> None:
+    # An L-shaped corridor 1.2 m wide: along +X at y in [1, 2.2], then up +Y at x in [5, 6.2].
+    obst, spec = np.ones((160, 160), dtype=bool), GridSpec((0.0, 0.0), CELL, (160, 160))
+    free = np.zeros_like(obst)
+    fill_box(free, spec, 0.5, 6.2, 1.0, 2.2)
+    fill_box(free, spec, 5.0, 6.2, 1.0, 7.5)
+    obst = ~free
+    start, target = np.array([1.0, 1.6]), np.array([5.6, 7.0])
+    safe = SafeFMMPlanner().plan(obst, spec, start, 0.0, target)
+    plain = FMMPlanner().plan(obst, spec, start, 0.0, target)
+    assert safe.ok and plain.ok
+    clear = clearance_m(obst, CELL)
+    cells = spec.world_to_cell(safe.path_xy[1:])
+    c = clear[cells[:, 0], cells[:, 1]]
+    assert c.min() >= 0.5, c.min()
+    pc = spec.world_to_cell(plain.path_xy[1:])
+    assert clear[pc[:, 0], pc[:, 1]].min() < 0.5  # the plain planner cuts the corner
+    # The roll-out ends near the target.
+    assert np.hypot(*(safe.path_xy[-1] - target)) <= 0.5 + 0.25 + 0.05
+
+
+# ---------------------------------------------------------------- statuses and actions
+def test_statuses() -> None:
+    obst, spec = empty(4.0, 4.0)
+    planner = SafeFMMPlanner()
+    # Target inside a solid block: GOAL_OCCUPIED.
+    fill_box(obst, spec, 2.5, 4.0, 2.5, 4.0)
+    res = planner.plan(obst, spec, [1.0, 1.0], 0.0, [3.5, 3.5])
+    assert res.status is PlanStatus.GOAL_OCCUPIED and not res.ok
+    assert res.cost_m == math.inf and res.path_xy.shape == (1, 2)
+    # Target in a closed room: NO_VALID_PATH.
+    obst[:] = False
+    fill_box(obst, spec, 2.0, 4.0, 2.0, 2.1)
+    fill_box(obst, spec, 2.0, 2.1, 2.0, 4.0)
+    res = planner.plan(obst, spec, [1.0, 1.0], 0.0, [3.2, 3.2])
+    assert res.status is PlanStatus.NO_VALID_PATH
+    # Start on an obstacle: START_OCCUPIED.
+    res = planner.plan(obst, spec, [2.05, 3.0], 0.0, [1.0, 1.0])
+    assert res.status is PlanStatus.START_OCCUPIED
+    # Start in the exclusion zone but free to leave: OK.
+    res = planner.plan(obst, spec, [1.9, 3.0], 0.0, [0.5, 0.5])
+    assert res.ok and res.cost_m < math.inf
+    # Reached: STOP.
+    res = planner.plan(obst, spec, [1.0, 1.0], 0.0, [1.3, 1.3])
+    assert res.reached and res.action is DiscreteAction.STOP
+    # Tiny time budget: TIMEOUT, but a usable waypoint.
+    slow = SafeFMMPlanner(SafeFMMPlannerConfig(time_budget_s=1e-9))
+    res = slow.plan(obst, spec, [1.0, 1.0], 0.0, [1.5, 3.5])
+    assert res.status is PlanStatus.TIMEOUT and res.path_xy.shape[0] > 1
+
+
+def test_actions_turn_toward_the_waypoint() -> None:
+    obst, spec = empty(4.0, 4.0)
+    planner = SafeFMMPlanner()
+    start, target = [2.0, 2.0], [2.0, 3.5]  # target along +Y
+    assert (
+        planner.plan(obst, spec, start, math.pi / 2, target).action is DiscreteAction.MOVE_FORWARD
+    )
+    assert planner.plan(obst, spec, start, 0.0, target).action is DiscreteAction.TURN_LEFT
+    assert planner.plan(obst, spec, start, math.pi, target).action is DiscreteAction.TURN_RIGHT
+
+
+def test_window_falls_back_to_the_full_map() -> None:
+    # The only way round a long wall leaves the start/target window.
+    obst, spec = empty(12.0, 12.0)
+    fill_box(obst, spec, 5.9, 6.1, 0.0, 11.0)
+    planner = SafeFMMPlanner(SafeFMMPlannerConfig(window_margin_m=1.0))
+    res = planner.plan(obst, spec, [5.0, 1.0], 0.0, [7.0, 1.0])
+    assert res.ok and res.cost_m > 20.0
+    assert res.diagnostics["windowed"] == 0.0
+
+
+def test_distance_from_is_the_geodesic_for_the_scorer() -> None:
+    obst, spec = empty(4.0, 2.0)
+    d = SafeFMMPlanner().distance_from(obst, spec, [0.525, 1.025])
+    rc = spec.world_to_cell([2.525, 1.025])
+    assert d[rc[0], rc[1]] == pytest.approx(2.0, abs=1e-6)
+
+
+def test_bad_inputs_name_the_argument() -> None:
+    obst, spec = empty(2.0, 2.0)
+    planner = SafeFMMPlanner()
+    with pytest.raises(DegenerateInputError, match="target_xy"):
+        planner.plan(obst, spec, [1.0, 1.0], 0.0, [5.0, 1.0])
+    with pytest.raises(DegenerateInputError, match="start_xy"):
+        planner.plan(obst, spec, [np.nan, 1.0], 0.0, [1.5, 1.0])
+    with pytest.raises(DegenerateInputError, match="start_yaw_rad"):
+        planner.plan(obst, spec, [1.0, 1.0], math.inf, [1.5, 1.0])
+    with pytest.raises(ShapeError, match="grid"):
+        planner.plan(obst[:-1], spec, [1.0, 1.0], 0.0, [1.5, 1.0])
+    with pytest.raises(ShapeError, match="grid"):
+        planner.plan(obst.astype(float), spec, [1.0, 1.0], 0.0, [1.5, 1.0])  # type: ignore[arg-type]
+    with pytest.raises(ShapeError, match="target_xy"):
+        FMMPlanner().plan(obst, spec, [1.0, 1.0], 0.0, [1.5, 1.0, 0.0])
+    with pytest.raises(ConfigError):
+        SafeFMMPlannerConfig(agent_radius_m=0.6, safe_radius_m=0.5)
+    with pytest.raises(ConfigError):
+        planner.plan(obst, spec, [1.0, 1.0], 0.0, [1.5, 1.0], grid_kind="walls")  # type: ignore[arg-type]
