@@ -1,0 +1,363 @@
+"""VGGTGeometry against a fake that follows VGGT's output conventions exactly.
+
+VGGT cannot be installed from the package index, so ``FakeVGGT`` reproduces
+the upstream interface (facebookresearch/vggt @ 44b3afb): ``forward(images)``
+with ``(B, S, 3, H, W)`` in [0, 1] returns ``pose_enc (B, S, 9)`` =
+``[t, qx, qy, qz, qw, fov_h, fov_w]`` of the camera-from-world ``[R | t]``,
+``depth (B, S, H, W, 1)``, ``depth_conf (B, S, H, W)``; its ``aggregator``
+returns ``(tokens_list, patch_start_idx=5)`` with ``(B, S, P, 2C)`` tokens and
+has ``global_blocks[i].attn.{q_norm, k_norm}`` feeding a fused SDPA.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from anyimagenav.backends.base import GeometryView  # noqa: E402
+from anyimagenav.backends.geometry.vggt import (  # noqa: E402
+    VGGTConfig,
+    VGGTGeometry,
+    decode_pose_encoding,
+)
+from anyimagenav.errors import BackendError, ConfigError, ShapeError  # noqa: E402
+from anyimagenav.types import CameraIntrinsics  # noqa: E402
+
+nn = torch.nn
+F = torch.nn.functional
+
+
+# ------------------------------------------------------------------ fake ---
+
+
+class FakeAttention(nn.Module):
+    """VGGT's Attention layout: qkv -> (3, B, heads, N, d), q_norm/k_norm, fused SDPA."""
+
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        self.num_heads, self.head_dim = heads, dim // heads
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.q_norm = nn.LayerNorm(self.head_dim)
+        self.k_norm = nn.LayerNorm(self.head_dim)
+        self.proj = nn.Linear(dim, dim)
+        with torch.no_grad():  # tied query/key maps: alike tokens attend to each other
+            self.qkv.weight[dim : 2 * dim] = 3.0 * self.qkv.weight[:dim]
+            self.qkv.weight[:dim] *= 3.0
+            self.qkv.bias[dim : 2 * dim] = self.qkv.bias[:dim]
+
+    def forward(self, x):
+        b, n, c = x.shape
+        qkv = self.qkv(x).reshape(b, n, 3, self.num_heads, self.head_dim).permute(2, 0, 3, 1, 4)
+        q, k, v = qkv.unbind(0)
+        q, k = self.q_norm(q), self.k_norm(k)
+        x = F.scaled_dot_product_attention(q, k, v)
+        return self.proj(x.transpose(1, 2).reshape(b, n, c))
+
+
+class FakeBlock(nn.Module):
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim)
+        self.attn = FakeAttention(dim, heads)
+
+    def forward(self, x, pos=None):
+        return x + 0.1 * self.attn(self.norm1(x))
+
+
+class FakeAggregator(nn.Module):
+    def __init__(self, dim: int = 16, depth: int = 2, heads: int = 2) -> None:
+        super().__init__()
+        self.patch_size, self.patch_start_idx = 14, 5
+        self.patch_embed = nn.Conv2d(3, dim, 14, 14)
+        self.special = nn.Parameter(torch.randn(2, 5, dim))
+        self.frame_blocks = nn.ModuleList(FakeBlock(dim, heads) for _ in range(depth))
+        self.global_blocks = nn.ModuleList(FakeBlock(dim, heads) for _ in range(depth))
+        self.register_buffer("mean", torch.tensor([0.485, 0.456, 0.406]).view(1, 1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor([0.229, 0.224, 0.225]).view(1, 1, 3, 1, 1))
+
+    def forward(self, images):
+        b, s, _, h, w = images.shape
+        x = ((images - self.mean) / self.std).view(b * s, 3, h, w)
+        patches = self.patch_embed(x).flatten(2).transpose(1, 2)  # (BS, hw, C)
+        special = torch.cat([self.special[:1], self.special[1:].expand(s - 1, -1, -1)])
+        tokens = torch.cat([special.repeat(b, 1, 1), patches], dim=1)
+        p, c = tokens.shape[1:]
+        out = []
+        for fb, gb in zip(self.frame_blocks, self.global_blocks):
+            tokens = fb(tokens.view(b * s, p, c))
+            frame = tokens.view(b, s, p, c)
+            tokens = gb(tokens.view(b, s * p, c))
+            out.append(torch.cat([frame, tokens.view(b, s, p, c)], dim=-1))
+        return out, self.patch_start_idx
+
+
+def thumbnail(images01):
+    """(S, 3, H, W) in [0, 1] -> (S, 108) signature that survives resampling."""
+    return F.adaptive_avg_pool2d(images01.float(), 6).flatten(1)
+
+
+class FakeVGGT(nn.Module):
+    """Outputs known cameras in VGGT's conventions, in a world frame of its own choosing.
+
+    Views are recognised by a thumbnail of their pixels, so any subset (a
+    chunk) gets the right cameras. Call ``c`` uses scale ``scales[c]`` and a
+    different arbitrary world frame, as separate VGGT runs do.
+    """
+
+    def __init__(self, world_from_cam, intrinsics, rgbs, depths, scales=(1.0,)):
+        super().__init__()
+        self.aggregator = FakeAggregator()
+        self.gt = np.asarray(world_from_cam, dtype=np.float64)
+        # (fov_h, fov_w) are resolution-free: fov_w = 2 atan((W / 2) / fx).
+        self.fov = np.array(
+            [
+                [2 * math.atan(k.height / 2 / k.fy), 2 * math.atan(k.width / 2 / k.fx)]
+                for k in intrinsics
+            ]
+        )
+        ref = torch.stack([torch.from_numpy(r).permute(2, 0, 1).float() / 255 for r in rgbs])
+        self.sig = thumbnail(ref)
+        self.depths = np.asarray(depths, dtype=np.float64)
+        self.scales = list(scales)
+        self.calls = 0
+        self.nan = False
+
+    def forward(self, images):
+        if images.ndim == 4:
+            images = images[None]
+        b, s, _, h, w = images.shape
+        self.aggregator(images)
+        ids = torch.cdist(thumbnail(images[0]), self.sig).argmin(dim=1).tolist()
+        scale = self.scales[min(self.calls, len(self.scales) - 1)]
+        rng = np.random.default_rng(100 + self.calls)
+        self.calls += 1
+        model_world = np.eye(4)  # an arbitrary model world: model_world_from_world
+        model_world[:3, :3] = Rotation.random(random_state=rng).as_matrix()
+        model_world[:3, 3] = rng.normal(size=3)
+        enc = np.zeros((b, s, 9))
+        for j, i in enumerate(ids):
+            wfc = model_world @ self.gt[i]
+            wfc[:3, 3] *= scale
+            cfw = np.linalg.inv(wfc)  # camera-from-world [R | t]
+            enc[:, j, :3] = cfw[:3, 3]
+            enc[:, j, 3:7] = Rotation.from_matrix(cfw[:3, :3]).as_quat()  # x, y, z, w
+            enc[:, j, 7:9] = self.fov[i]
+        if self.nan:
+            enc[0, -1, 0] = np.nan
+        depth = torch.ones(b, s, h, w, 1)
+        for j, i in enumerate(ids):
+            depth[:, j] *= float(self.depths[i] * scale)
+        return {
+            "pose_enc": torch.tensor(enc, dtype=torch.float32),
+            "depth": depth,
+            "depth_conf": torch.full((b, s, h, w), 2.0),
+            "world_points": torch.zeros(b, s, h, w, 3),
+            "world_points_conf": torch.ones(b, s, h, w),
+            "images": images,
+        }
+
+
+def make_scene(n: int, seed: int = 0, size_hw=(60, 80)):
+    rng = np.random.default_rng(seed)
+    poses, views = [], []
+    h, w = size_hw
+    intr = [CameraIntrinsics.from_hfov(w, h, float(f)) for f in rng.uniform(60, 100, n)]
+    for _ in range(n):
+        pose = np.eye(4)
+        pose[:3, :3] = Rotation.from_euler("zyx", rng.uniform(-0.6, 0.6, 3)).as_matrix()
+        pose[:3, 3] = rng.uniform(-2, 2, 3)
+        poses.append(pose)
+        small = rng.integers(0, 256, (6, 8, 3)).astype(np.float64)
+        rgb = np.kron(small, np.ones((10, 10, 1)))[:h, :w]  # blocky: thumbnails stay distinct
+        rgb = np.clip(rgb + rng.integers(-8, 8, (h, w, 3)), 0, 255).astype(np.uint8)
+        views.append(GeometryView(rgb=rgb))
+    depths = 1.0 + 0.25 * np.arange(n)
+    return np.array(poses), views, intr, depths
+
+
+def fake_for(poses, views, intr, depths, **kw):
+    return FakeVGGT(poses, intr, [v.rgb for v in views], depths, **kw)
+
+
+def relative(poses):
+    inv0 = np.linalg.inv(poses[0])
+    return np.einsum("ij,njk->nik", inv0, poses)
+
+
+# ----------------------------------------------------------------- tests ---
+
+
+def test_decode_pose_encoding_hand_worked():
+    # 90 deg about z: quaternion (0, 0, sin 45, cos 45); fov_w = 90 deg at W = 100 -> fx = 50.
+    s = math.sqrt(0.5)
+    enc = np.array([[1.0, 2.0, 3.0, 0.0, 0.0, s, s, math.radians(60), math.radians(90)]])
+    ext, K = decode_pose_encoding(enc, (50, 100))
+    np.testing.assert_allclose(ext[0, :, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
+    np.testing.assert_allclose(ext[0, :, 3], [1, 2, 3])
+    np.testing.assert_allclose(K[0, 0, 0], 50.0)
+    np.testing.assert_allclose(K[0, 1, 1], 25.0 / math.tan(math.radians(30)))
+    np.testing.assert_allclose(K[0, :2, 2], [50.0, 25.0])
+
+
+def test_decode_matches_scipy_quaternion_convention():
+    rng = np.random.default_rng(3)
+    rot = Rotation.random(5, random_state=rng)
+    enc = np.zeros((5, 9))
+    enc[:, 3:7] = rot.as_quat() * rng.uniform(0.5, 2.0, (5, 1))  # unnormalised is fine
+    enc[:, 7:] = 1.0
+    ext, _ = decode_pose_encoding(enc, (28, 28))
+    np.testing.assert_allclose(ext[:, :, :3], rot.as_matrix(), atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_round_trip_recovers_relative_poses_and_intrinsics(n):
+    poses, views, intr, depths = make_scene(n)
+    fake = fake_for(poses, views, intr, depths)
+    backend = VGGTGeometry(fake, resolution=56)
+    pred = backend.infer(views)
+    np.testing.assert_allclose(pred.world_from_cam, relative(poses), atol=1e-5)
+    np.testing.assert_allclose(pred.world_from_cam[0], np.eye(4), atol=1e-12)
+    for got, want in zip(pred.intrinsics, intr):
+        assert (got.width, got.height) == (80, 60)
+        np.testing.assert_allclose(
+            [got.fx, got.fy, got.cx, got.cy], [want.fx, want.fy, 40, 30], rtol=1e-5
+        )
+    assert pred.frame == "view0"
+    assert pred.depth.shape == (n, 60, 80) and pred.depth.dtype == np.float32
+    np.testing.assert_allclose(pred.depth[:, 10, 10], depths, rtol=1e-5)
+    assert pred.extras["model_input_size"] == (56, 42)
+    assert pred.attention_scores.shape == (n,) and pred.feature_scores.shape == (n,)
+
+
+def test_translation_scale_is_the_models():
+    poses, views, intr, depths = make_scene(3, seed=1)
+    fake = fake_for(poses, views, intr, depths, scales=(0.3,))
+    pred = VGGTGeometry(fake, resolution=56).infer(views)
+    rel = relative(poses)
+    np.testing.assert_allclose(pred.world_from_cam[:, :3, :3], rel[:, :3, :3], atol=1e-5)
+    np.testing.assert_allclose(pred.world_from_cam[:, :3, 3], 0.3 * rel[:, :3, 3], atol=1e-5)
+
+
+def test_chunking_keeps_view0_and_one_scale():
+    poses, views, intr, depths = make_scene(5, seed=2)
+    fake = fake_for(poses, views, intr, depths, scales=(1.0, 2.5))
+    pred = VGGTGeometry(fake, resolution=56, max_frames=3).infer(views)
+    assert fake.calls == 2
+    assert pred.extras["chunks"] == [[0, 1, 2], [0, 3, 4]]
+    np.testing.assert_allclose(pred.extras["chunk_scales"], [1.0, 0.4], rtol=1e-5)
+    np.testing.assert_allclose(pred.world_from_cam, relative(poses), atol=1e-5)
+    np.testing.assert_allclose(pred.depth[:, 5, 5], depths, rtol=1e-5)
+
+
+def test_scores_follow_robustvggt_and_hooks_are_removed():
+    poses, views, intr, depths = make_scene(3, seed=4)
+    same = GeometryView(rgb=views[0].rgb.copy())  # a copy of the reference view
+    views = [views[0], views[1], same]
+    torch.manual_seed(0)
+    fake = fake_for(poses, views, intr, depths)
+    backend = VGGTGeometry(fake, resolution=56)
+    pred = backend.infer(views)
+    # A copy of the reference is more similar to it than another image.
+    assert pred.feature_scores[2] > pred.feature_scores[1]
+    # mean_{i,j} cos(f_0^i, f_0^j) = |mean_i f^_0^i|^2: below 1 unless all patches agree.
+    assert pred.feature_scores[2] == pytest.approx(pred.feature_scores[0], rel=0.05)
+    assert pred.feature_scores[0] <= 1.0
+    assert pred.attention_scores[2] > pred.attention_scores[1]
+    # Per-view mean attention over patches; total mass over patches is below 1.
+    n_patch = 3 * 4
+    assert 0 < (pred.attention_scores * n_patch).sum() <= 1.0 + 1e-9
+    attn = fake.aggregator.global_blocks[-1].attn
+    assert not attn.q_norm._forward_hooks and not attn.k_norm._forward_hooks
+    assert not fake.aggregator._forward_hooks
+
+
+def test_attention_score_equals_brute_force_softmax():
+    from anyimagenav.backends._torch import reference_attention_scores
+
+    g = torch.Generator().manual_seed(0)
+    n_views, tpv, start, heads, d = 3, 7, 2, 2, 4
+    q = torch.randn(1, heads, n_views * tpv, d, generator=g)
+    k = torch.randn(1, heads, n_views * tpv, d, generator=g)
+    got = reference_attention_scores(
+        torch, q, k, n_views=n_views, tokens_per_view=tpv, patch_start=start
+    )
+    logits = torch.einsum("hqd,htd->hqt", q[0, :, start:tpv], k[0]) / math.sqrt(d)
+    probs = logits.softmax(-1).mean(0).mean(0)  # heads, then queries
+    want = [probs[v * tpv + start : (v + 1) * tpv].mean().item() for v in range(n_views)]
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+    # Zero queries attend uniformly: every token gets 1 / T.
+    flat = reference_attention_scores(
+        torch, torch.zeros_like(q), k, n_views=n_views, tokens_per_view=tpv, patch_start=start
+    )
+    np.testing.assert_allclose(flat, 1.0 / (n_views * tpv))
+
+
+def test_deterministic():
+    poses, views, intr, depths = make_scene(2, seed=5)
+    fake = fake_for(poses, views, intr, depths)
+    backend = VGGTGeometry(fake, resolution=56)
+    a, b = backend.infer(views), backend.infer(views)
+    np.testing.assert_allclose(a.world_from_cam, b.world_from_cam, atol=1e-5)
+    np.testing.assert_array_equal(a.attention_scores, b.attention_scores)
+
+
+def test_nan_from_model_raises_backend_error():
+    poses, views, intr, depths = make_scene(2, seed=6)
+    fake = fake_for(poses, views, intr, depths)
+    fake.nan = True
+    with pytest.raises(BackendError, match="non-finite"):
+        VGGTGeometry(fake, resolution=56).infer(views)
+
+
+def test_bad_input():
+    poses, views, intr, depths = make_scene(2, seed=7)
+    backend = VGGTGeometry(fake_for(poses, views, intr, depths), resolution=56)
+    with pytest.raises(ShapeError, match="at least one"):
+        backend.infer([])
+    with pytest.raises(ShapeError, match="GeometryView"):
+        backend.infer([views[0].rgb])
+    with pytest.raises(ShapeError, match="dtype uint8"):
+        GeometryView(rgb=np.zeros((28, 28, 3), np.float32))
+    native = VGGTGeometry(fake_for(poses, views, intr, depths), resolution=None)
+    with pytest.raises(ShapeError, match="multiple of 14"):
+        native.infer(views)  # 60 x 80 is not a multiple of 14
+
+
+def test_config_and_construction_errors():
+    with pytest.raises(ConfigError, match="multiple of 14"):
+        VGGTConfig(resolution=500)
+    with pytest.raises(ConfigError, match="max_frames"):
+        VGGTConfig(max_frames=1)
+    with pytest.raises(ConfigError, match="dtype"):
+        VGGTConfig(dtype="float64")
+    with pytest.raises(ConfigError, match="exactly one"):
+        VGGTGeometry()
+    with pytest.raises(ConfigError, match="unknown option"):
+        VGGTGeometry(fake_for(*make_scene(1)), colour="red")
+    with pytest.raises(ConfigError, match="aggregator"):
+        VGGTGeometry(nn.Linear(2, 2))
+
+
+def test_building_without_vggt_names_the_extra(tmp_path):
+    from anyimagenav._optional import is_available
+    from anyimagenav.errors import MissingDependencyError
+
+    if is_available("vggt"):
+        pytest.skip("vggt is installed")
+    with pytest.raises(MissingDependencyError, match="vggt"):
+        VGGTGeometry(weights_path=tmp_path / "model.safetensors")
+
+
+def test_passes_the_conformance_check():
+    from anyimagenav.testing import check_geometry_backend, make_geometry_case
+
+    case = make_geometry_case(0, n_keyframes=3, image_size=(112, 84))
+    depths = [1.0] * len(case.views)
+    fake = FakeVGGT(case.world_from_cam, case.intrinsics, [v.rgb for v in case.views], depths)
+    backend = VGGTGeometry(fake, resolution=112)
+    check_geometry_backend(backend, metric_world=False, case=case)
