@@ -1,0 +1,355 @@
+"""PnP pieces of the weight-free geometry backend (internal): RANSAC with fallbacks,
+LM refinement with or without the focal length, and the photometric self-check.
+
+All functions take the ``cv2`` module as an argument so this module imports
+nothing heavy; points use the library's pixel convention (pixel ``(i, j)``
+has its centre at ``(u, v) = (j + 0.5, i + 0.5)``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from anyimagenav.types import CameraIntrinsics
+
+__all__ = [
+    "PnPSolution",
+    "WarpSource",
+    "count_inliers",
+    "photometric_scores",
+    "refine_pose",
+    "refine_pose_and_focal",
+    "solve_pnp_ransac",
+]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PnPSolution:
+    """A goal-camera pose from 2-D/3-D correspondences."""
+
+    cam_from_world: NDArray[np.float64]
+    """(4, 4) world -> goal camera."""
+    inliers: NDArray[np.bool_]
+    """(M,) which correspondences reproject within the threshold."""
+    reproj_px: float
+    """Mean reprojection error of the inliers, pixels."""
+    method: str
+    """Which OpenCV solver produced the RANSAC hypothesis."""
+
+    @property
+    def n_inliers(self) -> int:
+        """Number of inliers."""
+        return int(self.inliers.sum())
+
+
+def _pose_from_rt(
+    cv2: Any, rvec: NDArray[np.float64], tvec: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    rot, _ = cv2.Rodrigues(np.asarray(rvec, np.float64).reshape(3))
+    pose = np.eye(4)
+    pose[:3, :3] = rot
+    pose[:3, 3] = np.asarray(tvec, np.float64).reshape(3)
+    return pose
+
+
+def _reproj_errors(
+    cam_from_world: NDArray[np.float64],
+    obj: NDArray[np.float64],
+    img: NDArray[np.float64],
+    k: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    cam = obj @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+    z = cam[:, 2]
+    front = z > 1e-6
+    safe = np.where(front, z, 1.0)
+    u = k[0, 0] * cam[:, 0] / safe + k[0, 2]
+    v = k[1, 1] * cam[:, 1] / safe + k[1, 2]
+    err = np.hypot(u - img[:, 0], v - img[:, 1])
+    return np.where(front, err, np.inf)
+
+
+def count_inliers(
+    cam_from_world: NDArray[np.float64],
+    obj: NDArray[np.float64],
+    img: NDArray[np.float64],
+    k: NDArray[np.float64],
+    reproj_px: float,
+) -> tuple[NDArray[np.bool_], float]:
+    """Inlier mask (in front, error <= ``reproj_px``) and the inliers' mean error."""
+    err = _reproj_errors(cam_from_world, obj, img, k)
+    mask = err <= reproj_px
+    mean = float(err[mask].mean()) if mask.any() else math.inf
+    return mask, mean
+
+
+# OpenCV 4.x/5.x: SQPnP occasionally trips an internal assertion; EPnP and the
+# iterative solver are the fallbacks (DESIGN.md section 4).
+_SOLVER_ORDER = ("SOLVEPNP_SQPNP", "SOLVEPNP_EPNP", "SOLVEPNP_ITERATIVE")
+
+
+def solve_pnp_ransac(
+    cv2: Any,
+    obj: NDArray[np.float64],
+    img: NDArray[np.float64],
+    k: NDArray[np.float64],
+    *,
+    reproj_px: float,
+    iterations: int,
+    confidence: float,
+) -> PnPSolution | None:
+    """RANSAC PnP with solver fallbacks; None when every solver fails.
+
+    OpenCV's RANSAC draws from an internal generator with a fixed seed, so the
+    result is deterministic for the same input.
+    """
+    if obj.shape[0] < 6:
+        return None
+    obj32 = np.ascontiguousarray(obj, np.float64)
+    img32 = np.ascontiguousarray(img, np.float64)
+    for flag_name in _SOLVER_ORDER:
+        try:
+            ok, rvec, tvec, idx = cv2.solvePnPRansac(
+                obj32,
+                img32,
+                k,
+                None,
+                iterationsCount=iterations,
+                reprojectionError=reproj_px,
+                confidence=confidence,
+                flags=getattr(cv2, flag_name),
+            )
+        except cv2.error:
+            continue
+        if not ok or idx is None or len(idx) < 4:
+            continue
+        if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+            continue
+        pose = _pose_from_rt(cv2, rvec, tvec)
+        mask, mean = count_inliers(pose, obj, img, k, reproj_px)
+        return PnPSolution(pose, mask, mean, flag_name)
+    return None
+
+
+def refine_pose(
+    cv2: Any,
+    obj: NDArray[np.float64],
+    img: NDArray[np.float64],
+    k: NDArray[np.float64],
+    solution: PnPSolution,
+    *,
+    reproj_px: float,
+    rounds: int = 2,
+) -> PnPSolution:
+    """Levenberg-Marquardt on the inliers, re-selecting inliers after each round."""
+    best = solution
+    for _ in range(rounds):
+        sel = best.inliers
+        if sel.sum() < 4:
+            break
+        rvec, _ = cv2.Rodrigues(best.cam_from_world[:3, :3])
+        tvec = best.cam_from_world[:3, 3].reshape(3, 1).copy()
+        try:
+            rvec, tvec = cv2.solvePnPRefineLM(
+                np.ascontiguousarray(obj[sel]), np.ascontiguousarray(img[sel]), k, None, rvec, tvec
+            )
+        except cv2.error:
+            break
+        if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+            break
+        pose = _pose_from_rt(cv2, rvec, tvec)
+        mask, mean = count_inliers(pose, obj, img, k, reproj_px)
+        if mask.sum() < best.n_inliers or (mask.sum() == best.n_inliers and mean >= best.reproj_px):
+            break
+        best = PnPSolution(pose, mask, mean, best.method)
+    return best
+
+
+def _focal_residuals(
+    x: NDArray[np.float64],
+    cv2: Any,
+    obj: NDArray[np.float64],
+    img: NDArray[np.float64],
+    centre: tuple[float, float],
+) -> NDArray[np.float64]:
+    """Reprojection residuals of (rvec, tvec, log f) with a fixed principal point."""
+    rot, _ = cv2.Rodrigues(x[:3])
+    cam = obj @ rot.T + x[3:6]
+    f = math.exp(x[6])
+    z = np.maximum(cam[:, 2], 1e-6)
+    return np.concatenate(
+        [f * cam[:, 0] / z + centre[0] - img[:, 0], f * cam[:, 1] / z + centre[1] - img[:, 1]]
+    )
+
+
+def refine_pose_and_focal(
+    cv2: Any,
+    obj: NDArray[np.float64],
+    img: NDArray[np.float64],
+    k: NDArray[np.float64],
+    solution: PnPSolution,
+    *,
+    reproj_px: float,
+    focal_bounds: tuple[float, float],
+    rounds: int = 2,
+) -> tuple[PnPSolution, NDArray[np.float64]]:
+    """Jointly refine pose and a shared focal length (square pixels, fixed centre).
+
+    Robust (soft-L1) least squares over the inliers, then inliers are
+    re-selected; returns the refined solution and its calibration matrix.
+    """
+    from scipy.optimize import least_squares
+
+    best, best_k = solution, k
+    for _ in range(rounds):
+        sel = best.inliers
+        if sel.sum() < 6:
+            break
+        o, p = obj[sel], img[sel]
+        cx, cy = best_k[0, 2], best_k[1, 2]
+        rvec0, _ = cv2.Rodrigues(best.cam_from_world[:3, :3])
+        x0 = np.concatenate([rvec0.ravel(), best.cam_from_world[:3, 3], [math.log(best_k[0, 0])]])
+
+        lo, hi = math.log(focal_bounds[0]), math.log(focal_bounds[1])
+        x0[6] = min(max(x0[6], lo + 1e-9), hi - 1e-9)
+        bounds = (
+            np.array([-np.inf] * 6 + [lo]),
+            np.array([np.inf] * 6 + [hi]),
+        )
+        fit = least_squares(
+            _focal_residuals,
+            x0,
+            bounds=bounds,
+            loss="soft_l1",
+            f_scale=reproj_px,
+            max_nfev=60,
+            args=(cv2, o, p, (cx, cy)),
+        )
+        if not np.all(np.isfinite(fit.x)):
+            break
+        pose = _pose_from_rt(cv2, fit.x[:3], fit.x[3:6])
+        f = math.exp(fit.x[6])
+        new_k = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
+        mask, mean = count_inliers(pose, obj, img, new_k, reproj_px)
+        if mask.sum() < best.n_inliers or (mask.sum() == best.n_inliers and mean >= best.reproj_px):
+            break
+        best, best_k = PnPSolution(pose, mask, mean, best.method), new_k
+    return best, best_k
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class WarpSource:
+    """A keyframe prepared for forward warping: grey values and world points."""
+
+    grey: NDArray[np.float32]
+    """(M,) grey values in [0, 1] of the keyframe's valid pixels."""
+    points_world: NDArray[np.float64]
+    """(M, 3) their 3-D points in the world frame."""
+
+
+def _splat(
+    source: WarpSource, cam_from_world: NDArray[np.float64], target: CameraIntrinsics
+) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float32]]:
+    cam = source.points_world @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+    z = cam[:, 2]
+    front = z > 1e-3
+    safe = np.where(front, z, 1.0)
+    u = np.floor(target.fx * cam[:, 0] / safe + target.cx).astype(np.intp)
+    v = np.floor(target.fy * cam[:, 1] / safe + target.cy).astype(np.intp)
+    ok = front & (u >= 0) & (u < target.width) & (v >= 0) & (v < target.height)
+    return v[ok] * target.width + u[ok], z[ok], source.grey[ok]
+
+
+def _zbuffer(
+    lin: NDArray[np.intp], z: NDArray[np.float64], val: NDArray[np.float32], size: int
+) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    img = np.zeros(size, np.float32)
+    mask = np.zeros(size, bool)
+    if lin.size:
+        # One sort by (pixel, depth): z / (z_max + 1) < 1 never crosses a pixel boundary.
+        order = np.argsort(lin + z / (float(z.max()) + 1.0), kind="stable")
+        sorted_lin = lin[order]
+        first = np.ones(sorted_lin.size, bool)
+        first[1:] = sorted_lin[1:] != sorted_lin[:-1]
+        pick = order[first]  # the nearest surface point of each covered pixel
+        img[lin[pick]] = val[pick]
+        mask[lin[pick]] = True
+    return img, mask
+
+
+def _ncc(
+    cv2: Any,
+    warped: NDArray[np.float32],
+    mask: NDArray[np.bool_],
+    goal: NDArray[np.float32],
+    shape: tuple[int, int],
+    blur_sigma: float,
+) -> tuple[float, float]:
+    """Zero-mean NCC over covered pixels after normalised-convolution smoothing."""
+    w = warped.reshape(shape)
+    m = mask.reshape(shape).astype(np.float32)
+    if blur_sigma > 0:
+        num = cv2.GaussianBlur(w * m, (0, 0), blur_sigma)
+        den = cv2.GaussianBlur(m, (0, 0), blur_sigma)
+        cover = den > 0.3
+        w = np.where(cover, num / np.maximum(den, 1e-6), 0.0)
+        g = cv2.GaussianBlur(goal.reshape(shape), (0, 0), blur_sigma)
+    else:
+        cover = m > 0
+        g = goal.reshape(shape)
+    coverage = float(cover.mean())
+    if cover.sum() < 16:
+        return 0.0, coverage
+    a = w[cover] - w[cover].mean()
+    b = g[cover] - g[cover].mean()
+    denom = math.sqrt(float(a @ a) * float(b @ b))
+    if denom < 1e-9:
+        return 0.0, coverage
+    return float(a @ b) / denom, coverage
+
+
+def photometric_scores(
+    cv2: Any,
+    sources: dict[int, WarpSource],
+    cam_from_world: NDArray[np.float64],
+    goal_grey: NDArray[np.float32],
+    target: CameraIntrinsics,
+    *,
+    blur_sigma: float = 1.0,
+) -> tuple[float, float, dict[int, float]]:
+    """Warp keyframes into the goal view and correlate with the goal image.
+
+    Args:
+        cv2: The OpenCV module.
+        sources: Keyframe index -> prepared :class:`WarpSource`.
+        cam_from_world: (4, 4) estimated goal pose (world -> camera).
+        goal_grey: (h, w) goal grey image in [0, 1] at ``target``'s size.
+        target: Goal intrinsics at the check's (small) resolution.
+        blur_sigma: Smoothing of both images before correlating, pixels.
+
+    Returns:
+        ``(ncc, coverage, per_keyframe_ncc)``: the z-buffered composite's
+        zero-mean NCC, the fraction of goal pixels it covers, and each
+        keyframe's own NCC.
+    """
+    size = target.width * target.height
+    shape = (target.height, target.width)
+    per: dict[int, float] = {}
+    parts = []
+    for idx, src in sources.items():
+        lin, z, val = _splat(src, cam_from_world, target)
+        parts.append((lin, z, val))
+        img, mask = _zbuffer(lin, z, val, size)
+        per[idx] = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma)[0]
+    if not parts:
+        return 0.0, 0.0, per
+    lin = np.concatenate([p[0] for p in parts])
+    z = np.concatenate([p[1] for p in parts])
+    val = np.concatenate([p[2] for p in parts])
+    img, mask = _zbuffer(lin, z, val, size)
+    ncc, coverage = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma)
+    return ncc, coverage, per

@@ -1,0 +1,641 @@
+"""Weight-free geometry backend: register the goal image against posed RGB-D keyframes.
+
+No network and no weights. The agent already knows each keyframe's depth,
+intrinsics and odometry pose, so the goal camera is a PnP problem:
+
+1. SIFT keypoints (RootSIFT descriptors) in the goal and in every keyframe;
+   matches pass Lowe's ratio test and a mutual-nearest-neighbour check.
+2. Keyframe keypoints are lifted to 3-D world points with their depth
+   (bilinear, rejected near depth edges) and pose.
+3. ``cv2.solvePnPRansac`` (SQPnP, falling back to EPnP and the iterative
+   solver when OpenCV's occasional SQPnP assertion fires), then
+   Levenberg-Marquardt refinement on the inliers.
+4. When the goal's intrinsics are unknown (a user's photo), RANSAC runs over a
+   grid of horizontal fields of view, the best inlier count wins, and the
+   focal length is refined jointly with the pose.
+5. A photometric self-check warps the supporting keyframes into the goal view
+   with the estimated pose and their depth and correlates them with the goal
+   image (zero-mean NCC): a confident but wrong pose (repeated objects,
+   texture-poor walls) warps the wrong pixels and is rejected.
+
+Measured on synthetic textured rooms (DESIGN.md section 4): goals 0.5-3 m and
+up to 60 deg from the nearest of 6 keyframes registered with median error
+0.6 cm / 0.09 deg; photos of another room reach ~6 chance inliers, below the
+12-inlier gate.
+
+**View order.** Views with a ``world_from_cam`` and ``depth_m`` (and
+intrinsics) are keyframes; views without ``world_from_cam`` are query views,
+registered one by one; the *last* query view is the goal that the per-view
+scores refer to (the verifier and localizer put it last). Keyframes' poses
+are passed through unchanged, so the prediction is in the ``"world"`` frame.
+
+**Scores** (inputs of the paper's Eq. 7-8 min-max form, relative to the goal,
+the view this backend registers everything against):
+
+* ``attention_scores[k]``, keyframe ``k``: its share of the goal
+  registration's inliers (the shares sum to 1, or are all 0); goal: its
+  registration confidence in [0, 1] (0 when the pose is rejected).
+* ``feature_scores[k]``, keyframe ``k``: NCC (clipped to [0, 1]) of that
+  keyframe warped into the goal view; goal: NCC of the z-buffered composite of
+  the supporting keyframes, 0 when the pose is rejected. None when the
+  photometric check is disabled.
+
+A rejected goal thus scores the minimum of both lists (S_conf = 0); a
+confident goal scores at or near the top of them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import time
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from anyimagenav._optional import require
+from anyimagenav.backends.base import GeometryView, MultiViewPrediction
+from anyimagenav.backends.geometry._pnp import (
+    PnPSolution,
+    WarpSource,
+    photometric_scores,
+    refine_pose,
+    refine_pose_and_focal,
+    solve_pnp_ransac,
+)
+from anyimagenav.errors import BackendError, ConfigError, ShapeError
+from anyimagenav.geometry.transforms import invert_se3
+from anyimagenav.types import CameraIntrinsics
+
+__all__ = ["WeightFreeGeometry", "WeightFreeGeometryConfig"]
+
+
+@dataclass(frozen=True, slots=True)
+class WeightFreeGeometryConfig:
+    """Options of :class:`WeightFreeGeometry` (defaults tuned at 256 x 256)."""
+
+    max_keypoints: int = 1000
+    """SIFT keypoints kept per image (strongest first)."""
+    sift_contrast_threshold: float = 0.03
+    """SIFT's contrast threshold (OpenCV default 0.04; lower finds more on dim walls)."""
+    ratio: float = 0.8
+    """Lowe's ratio test on descriptor distances."""
+    mutual: bool = True
+    """Keep only mutual nearest neighbours."""
+    min_inliers: int = 12
+    """Inlier gate: fewer PnP inliers reject the pose (chance matches reach ~6)."""
+    ransac_reproj_px: float = 3.0
+    """RANSAC inlier threshold in goal-image pixels."""
+    ransac_iterations: int = 1000
+    """RANSAC iterations (OpenCV stops earlier at ``ransac_confidence``)."""
+    ransac_confidence: float = 0.999
+    """RANSAC confidence."""
+    depth_edge_ratio: float = 0.05
+    """A keypoint is not lifted when its 3 x 3 depth neighbourhood varies by more
+    than this fraction (a depth edge: the point may belong to either surface)."""
+    depth_range_m: tuple[float, float] = (0.05, 20.0)
+    """Depths outside this range are treated as invalid."""
+    photometric_check: bool = True
+    """Warp keyframes into the goal view and correlate (rejects confident wrong poses)."""
+    photometric_width: int = 64
+    """Goal-image width (pixels) at which the photometric check runs."""
+    photometric_source_width: int = 128
+    """Keyframe width used as warp source (larger = fewer holes, slower)."""
+    photometric_keyframes: int = 4
+    """The check warps at most this many keyframes, those with most inliers."""
+    min_ncc: float = 0.35
+    """Reject the pose when the composite NCC is below this."""
+    good_ncc: float = 0.8
+    """NCC at which the photometric factor of the confidence saturates."""
+    min_coverage: float = 0.08
+    """Reject when the warped keyframes cover less of the goal view than this."""
+    hfov_grid_deg: tuple[float, ...] = (40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0, 110.0, 120.0)
+    """Candidate goal fields of view searched when the goal's intrinsics are unknown."""
+    refine_focal: bool = True
+    """After the field-of-view search, refine the focal length with the pose."""
+    fallback_hfov_deg: float = 90.0
+    """Intrinsics reported for a goal of unknown intrinsics that could not be registered."""
+    max_keyframes: int | None = 16
+    """Frame budget: at most this many keyframes are matched (evenly spaced over the
+    input, first and last kept); None matches all."""
+    feature_cache_size: int = 64
+    """Images whose SIFT features are kept between calls (keyed by pixel content);
+    0 disables the cache. Sliding windows re-use most keyframes and the goal."""
+
+    def __post_init__(self) -> None:
+        if self.max_keypoints < 8:
+            raise ConfigError(f"max_keypoints must be >= 8, got {self.max_keypoints}")
+        if not 0.0 < self.ratio <= 1.0:
+            raise ConfigError(f"ratio must be in (0, 1], got {self.ratio}")
+        if self.min_inliers < 6:
+            raise ConfigError(f"min_inliers must be >= 6 (PnP + RANSAC), got {self.min_inliers}")
+        if not self.ransac_reproj_px > 0:
+            raise ConfigError(f"ransac_reproj_px must be > 0, got {self.ransac_reproj_px}")
+        if self.ransac_iterations < 1 or not 0.0 < self.ransac_confidence < 1.0:
+            raise ConfigError("need ransac_iterations >= 1 and 0 < ransac_confidence < 1")
+        if not self.depth_edge_ratio > 0:
+            raise ConfigError(f"depth_edge_ratio must be > 0, got {self.depth_edge_ratio}")
+        lo, hi = self.depth_range_m
+        if not 0.0 <= lo < hi:
+            raise ConfigError(f"depth_range_m must satisfy 0 <= lo < hi, got {self.depth_range_m}")
+        if self.photometric_width < 16 or self.photometric_source_width < 16:
+            raise ConfigError("photometric_width and photometric_source_width must be >= 16")
+        if self.photometric_keyframes < 1:
+            raise ConfigError("photometric_keyframes must be >= 1")
+        if not -1.0 <= self.min_ncc < self.good_ncc <= 1.0:
+            raise ConfigError(
+                f"need -1 <= min_ncc < good_ncc <= 1, got {self.min_ncc}, {self.good_ncc}"
+            )
+        if not 0.0 <= self.min_coverage < 1.0:
+            raise ConfigError(f"min_coverage must be in [0, 1), got {self.min_coverage}")
+        if not self.hfov_grid_deg or any(not 10.0 <= h <= 170.0 for h in self.hfov_grid_deg):
+            raise ConfigError(
+                f"hfov_grid_deg must be non-empty, in [10, 170], got {self.hfov_grid_deg}"
+            )
+        if not 0.0 < self.fallback_hfov_deg < 180.0:
+            raise ConfigError(
+                f"fallback_hfov_deg must be in (0, 180), got {self.fallback_hfov_deg}"
+            )
+        if self.max_keyframes is not None and self.max_keyframes < 1:
+            raise ConfigError(f"max_keyframes must be >= 1 or None, got {self.max_keyframes}")
+        if self.feature_cache_size < 0:
+            raise ConfigError(f"feature_cache_size must be >= 0, got {self.feature_cache_size}")
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Features:
+    uv: NDArray[np.float64]
+    """(n, 2) keypoints in library pixel coordinates (pixel centres at +0.5)."""
+    desc: NDArray[np.float32]
+    """(n, 128) RootSIFT descriptors, unit L2 norm."""
+
+
+@dataclass(slots=True)
+class _QueryResult:
+    world_from_cam: NDArray[np.float64] | None
+    intrinsics: CameraIntrinsics
+    confidence: float
+    inliers_per_view: NDArray[np.int64]
+    matches_per_view: NDArray[np.int64]
+    ncc_per_view: NDArray[np.float64]
+    diagnostics: dict[str, object] = field(default_factory=dict)
+    ncc: float = 0.0
+
+
+def _intrinsics_from_k(k: NDArray[np.float64], width: int, height: int) -> CameraIntrinsics:
+    return CameraIntrinsics(
+        fx=float(k[0, 0]),
+        fy=float(k[1, 1]),
+        cx=float(k[0, 2]),
+        cy=float(k[1, 2]),
+        width=width,
+        height=height,
+    )
+
+
+class WeightFreeGeometry:
+    """Goal registration by SIFT + PnP against posed RGB-D keyframes (no weights).
+
+    Args:
+        config: Options; defaults to :class:`WeightFreeGeometryConfig`.
+        **options: Field overrides applied on top of ``config``
+            (``WeightFreeGeometry(min_inliers=20)``), so the registry can pass them.
+
+    ``infer`` returns a :class:`MultiViewPrediction` in the ``"world"`` frame;
+    its ``extras`` hold diagnostics of the goal registration: ``goal_index``,
+    ``inliers``, ``matches``, ``inliers_per_view``, ``matches_per_view``,
+    ``photometric_ncc``, ``photometric_coverage``, ``hfov_deg``,
+    ``hfov_estimated``, ``reproj_error_px``, ``confidence``, ``failure`` (None
+    or why the pose was rejected), ``pnp_method``, ``keyframes_used`` and
+    ``timing_ms``; with several query views, ``queries`` maps each query index
+    to its own diagnostics.
+    """
+
+    name = "weightfree"
+
+    def __init__(self, config: WeightFreeGeometryConfig | None = None, **options: Any) -> None:
+        base = config if config is not None else WeightFreeGeometryConfig()
+        try:
+            self.config = dataclasses.replace(base, **options) if options else base
+        except TypeError as exc:
+            raise ConfigError(f"WeightFreeGeometry: unknown option ({exc})") from exc
+        self._cv2 = require("cv2", extra="core", purpose="the weight-free geometry backend")
+        self._sift = self._cv2.SIFT_create(
+            nfeatures=self.config.max_keypoints,
+            contrastThreshold=self.config.sift_contrast_threshold,
+        )
+        self._cache: OrderedDict[bytes, _Features] = OrderedDict()
+
+    # -- public -----------------------------------------------------------------------
+
+    def infer(self, views: Sequence[GeometryView]) -> MultiViewPrediction:
+        """Register the query views (those without a pose) against the keyframes.
+
+        Args:
+            views: Keyframes (``rgb``, ``depth_m``, ``intrinsics``,
+                ``world_from_cam``) and query views (no ``world_from_cam``),
+                the goal last.
+
+        Returns:
+            Poses in the world frame: keyframes' as given, each query view's
+            estimate (identity and ``pose_valid`` False where rejected).
+
+        Raises:
+            BackendError: No views, or query views but no usable keyframe, or a
+                posed view without intrinsics.
+            ShapeError: An item is not a :class:`GeometryView`.
+        """
+        t_start = time.perf_counter()
+        views = list(views)
+        if not views:
+            raise BackendError(
+                "weightfree geometry: views is empty; pass keyframes and a goal view"
+            )
+        for i, view in enumerate(views):
+            if not isinstance(view, GeometryView):
+                raise ShapeError(f"views[{i}]", "a GeometryView", type(view).__name__)
+        n = len(views)
+        queries = [i for i, v in enumerate(views) if v.world_from_cam is None]
+        keyframes = [
+            i
+            for i, v in enumerate(views)
+            if v.world_from_cam is not None and v.depth_m is not None and v.intrinsics is not None
+        ]
+        for i, v in enumerate(views):
+            if v.world_from_cam is not None and v.intrinsics is None:
+                raise BackendError(
+                    f"weightfree geometry: views[{i}] has a pose but no intrinsics; "
+                    "keyframes need depth_m, intrinsics and world_from_cam"
+                )
+        if queries and not keyframes:
+            raise BackendError(
+                "weightfree geometry needs at least one keyframe with depth_m, intrinsics and "
+                "world_from_cam to register the goal against; got none"
+            )
+        used = self._budget(keyframes)
+        poses = np.tile(np.eye(4), (n, 1, 1))
+        valid = np.zeros(n, bool)
+        intrinsics: list[CameraIntrinsics] = []
+        for i, v in enumerate(views):
+            if v.world_from_cam is not None:
+                poses[i] = v.world_from_cam
+                valid[i] = True
+            k = v.intrinsics
+            if k is None:
+                k = CameraIntrinsics.from_hfov(
+                    v.rgb.shape[1], v.rgb.shape[0], self.config.fallback_hfov_deg
+                )
+            intrinsics.append(k)
+
+        attention = np.zeros(n)
+        feature = np.zeros(n)
+        extras: dict[str, object] = {"keyframes_used": used, "goal_index": None}
+        per_query: dict[int, dict[str, object]] = {}
+        goal_result: _QueryResult | None = None
+        for q in queries:
+            result = self._register(views, q, used)
+            intrinsics[q] = result.intrinsics
+            if result.world_from_cam is not None:
+                poses[q] = result.world_from_cam
+                valid[q] = True
+            attention[q] = result.confidence
+            per_query[q] = result.diagnostics
+            goal_result = result
+        if goal_result is not None:
+            goal = queries[-1]
+            total = goal_result.inliers_per_view.sum()
+            is_kf = np.zeros(n, bool)
+            is_kf[keyframes] = True
+            if total > 0 and valid[goal]:
+                attention[is_kf] = goal_result.inliers_per_view[is_kf] / total
+                feature[is_kf] = np.clip(goal_result.ncc_per_view[is_kf], 0.0, 1.0)
+                feature[goal] = min(1.0, max(0.0, goal_result.ncc))
+            extras.update(goal_result.diagnostics)
+            extras["goal_index"] = goal
+            if len(queries) > 1:
+                extras["queries"] = per_query
+        timing = extras.get("timing_ms")
+        if isinstance(timing, dict):
+            timing["total"] = 1e3 * (time.perf_counter() - t_start)
+        else:
+            extras["timing_ms"] = {"total": 1e3 * (time.perf_counter() - t_start)}
+        return MultiViewPrediction(
+            world_from_cam=poses,
+            intrinsics=tuple(intrinsics),
+            frame="world",
+            pose_valid=valid,
+            attention_scores=attention,
+            feature_scores=feature if self.config.photometric_check else None,
+            extras=extras,
+        )
+
+    # -- steps ------------------------------------------------------------------------
+
+    def _budget(self, keyframes: list[int]) -> list[int]:
+        cap = self.config.max_keyframes
+        if cap is None or len(keyframes) <= cap:
+            return list(keyframes)
+        pick = np.unique(np.round(np.linspace(0, len(keyframes) - 1, cap)).astype(int))
+        return [keyframes[i] for i in pick]
+
+    def _features(self, rgb: NDArray[np.uint8]) -> _Features:
+        cache_on = self.config.feature_cache_size > 0
+        key = b""
+        if cache_on:
+            digest = hashlib.blake2b(np.ascontiguousarray(rgb).data, digest_size=16)
+            digest.update(repr(rgb.shape).encode())
+            key = digest.digest()
+            hit = self._cache.get(key)
+            if hit is not None:
+                self._cache.move_to_end(key)
+                return hit
+        cv2 = self._cv2
+        grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+        kps, desc = self._sift.detectAndCompute(grey, None)
+        if desc is None or len(kps) == 0:
+            feats = _Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32))
+        else:
+            # OpenCV puts pixel centres at integers; the library at +0.5.
+            uv = np.array([kp.pt for kp in kps], np.float64) + 0.5
+            d = desc.astype(np.float32)
+            d /= np.maximum(d.sum(axis=1, keepdims=True), 1e-6)  # RootSIFT: L1, then sqrt
+            feats = _Features(uv, np.sqrt(d))
+        if cache_on:
+            self._cache[key] = feats
+            while len(self._cache) > self.config.feature_cache_size:
+                self._cache.popitem(last=False)
+        return feats
+
+    def _match(
+        self, a: _Features, b: _Features
+    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float32]]:
+        """Ratio-test + mutual nearest neighbours from ``a`` to ``b``."""
+        empty = (np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, np.float32))
+        if a.desc.shape[0] < 2 or b.desc.shape[0] < 2:
+            return empty
+        sim = a.desc @ b.desc.T
+        best = np.argmax(sim, axis=1)
+        rows = np.arange(sim.shape[0])
+        s1 = sim[rows, best]
+        top2 = np.partition(sim, sim.shape[1] - 2, axis=1)[:, -2]
+        d1 = np.sqrt(np.maximum(2.0 - 2.0 * s1, 0.0))
+        d2 = np.sqrt(np.maximum(2.0 - 2.0 * top2, 0.0))
+        keep = d1 < self.config.ratio * d2
+        if self.config.mutual:
+            keep &= np.argmax(sim, axis=0)[best] == rows
+        return rows[keep], best[keep], s1[keep]
+
+    def _lift(
+        self, view: GeometryView, uv: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """World points of keyframe pixels ``uv`` and which of them are usable."""
+        assert view.depth_m is not None and view.intrinsics is not None  # keyframes only
+        assert view.world_from_cam is not None
+        depth = np.asarray(view.depth_m, np.float64)
+        h, w = depth.shape
+        lo, hi = self.config.depth_range_m
+        cols = np.clip(np.floor(uv[:, 0]).astype(np.intp), 1, w - 2)
+        rows = np.clip(np.floor(uv[:, 1]).astype(np.intp), 1, h - 2)
+        offs = np.arange(-1, 2)
+        nb = depth[
+            rows[:, None, None] + offs[None, :, None], cols[:, None, None] + offs[None, None, :]
+        ]
+        nb = nb.reshape(uv.shape[0], 9)
+        ok = np.all(np.isfinite(nb) & (nb > lo) & (nb < hi), axis=1)
+        spread = nb.max(axis=1) / np.maximum(nb.min(axis=1), 1e-9) - 1.0
+        ok &= spread <= self.config.depth_edge_ratio
+        # Bilinear depth between the four pixel centres around (u, v).
+        x = np.clip(uv[:, 0] - 0.5, 0, w - 1.001)
+        y = np.clip(uv[:, 1] - 0.5, 0, h - 1.001)
+        x0, y0 = x.astype(np.intp), y.astype(np.intp)
+        fx, fy = x - x0, y - y0
+        z = (
+            depth[y0, x0] * (1 - fx) * (1 - fy)
+            + depth[y0, x0 + 1] * fx * (1 - fy)
+            + depth[y0 + 1, x0] * (1 - fx) * fy
+            + depth[y0 + 1, x0 + 1] * fx * fy
+        )
+        k = view.intrinsics
+        cam = np.stack([(uv[:, 0] - k.cx) / k.fx * z, (uv[:, 1] - k.cy) / k.fy * z, z], axis=1)
+        pose = view.world_from_cam
+        return cam @ pose[:3, :3].T + pose[:3, 3], ok & np.isfinite(z)
+
+    def _warp_source(self, view: GeometryView) -> WarpSource:
+        assert view.depth_m is not None and view.intrinsics is not None
+        assert view.world_from_cam is not None
+        cv2 = self._cv2
+        h, w = view.rgb.shape[:2]
+        ws = min(self.config.photometric_source_width, w)
+        hs = max(1, round(h * ws / w))
+        grey = cv2.cvtColor(np.ascontiguousarray(view.rgb), cv2.COLOR_RGB2GRAY)
+        grey = cv2.resize(grey, (ws, hs), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
+        depth = cv2.resize(
+            np.asarray(view.depth_m, np.float32), (ws, hs), interpolation=cv2.INTER_NEAREST
+        ).astype(np.float64)
+        k = view.intrinsics.scaled(ws, hs)
+        lo, hi = self.config.depth_range_m
+        rows, cols = np.nonzero(np.isfinite(depth) & (depth > lo) & (depth < hi))
+        z = depth[rows, cols]
+        cam = np.stack([(cols + 0.5 - k.cx) / k.fx * z, (rows + 0.5 - k.cy) / k.fy * z, z], axis=1)
+        pose = view.world_from_cam
+        return WarpSource(grey[rows, cols], cam @ pose[:3, :3].T + pose[:3, 3])
+
+    def _register(self, views: list[GeometryView], q: int, keyframes: list[int]) -> _QueryResult:
+        cfg = self.config
+        cv2 = self._cv2
+        n = len(views)
+        goal = views[q]
+        height, width = goal.rgb.shape[:2]
+        timing: dict[str, float] = {}
+        t0 = time.perf_counter()
+        gf = self._features(goal.rgb)
+        kf_feats = {k: self._features(views[k].rgb) for k in keyframes}
+        timing["features"] = 1e3 * (time.perf_counter() - t0)
+
+        t0 = time.perf_counter()
+        obj_parts, img_parts, src_parts, sim_parts = [], [], [], []
+        matches_per_view = np.zeros(n, np.int64)
+        for k in keyframes:
+            iq, ik, sim = self._match(gf, kf_feats[k])
+            if iq.size == 0:
+                continue
+            pts, ok = self._lift(views[k], kf_feats[k].uv[ik])
+            matches_per_view[k] = int(ok.sum())
+            obj_parts.append(pts[ok])
+            img_parts.append(gf.uv[iq[ok]])
+            src_parts.append(np.full(int(ok.sum()), k, np.intp))
+            sim_parts.append(sim[ok])
+        timing["matching"] = 1e3 * (time.perf_counter() - t0)
+        obj = np.concatenate(obj_parts) if obj_parts else np.zeros((0, 3))
+        img = np.concatenate(img_parts) if img_parts else np.zeros((0, 2))
+        src = np.concatenate(src_parts) if src_parts else np.zeros(0, np.intp)
+
+        known = goal.intrinsics is not None
+        diag: dict[str, object] = {
+            "matches": int(obj.shape[0]),
+            "matches_per_view": matches_per_view,
+            "inliers": 0,
+            "inliers_per_view": np.zeros(n, np.int64),
+            "photometric_ncc": None,
+            "photometric_coverage": None,
+            "photometric_ncc_per_view": np.zeros(n),
+            "hfov_deg": goal.intrinsics.hfov_deg if goal.intrinsics is not None else None,
+            "hfov_estimated": not known,
+            "reproj_error_px": None,
+            "confidence": 0.0,
+            "failure": None,
+            "pnp_method": None,
+            "timing_ms": timing,
+        }
+        fallback_k = goal.intrinsics or CameraIntrinsics.from_hfov(
+            width, height, cfg.fallback_hfov_deg
+        )
+
+        def failed(reason: str) -> _QueryResult:
+            diag["failure"] = reason
+            return _QueryResult(
+                None,
+                fallback_k,
+                0.0,
+                np.asarray(diag["inliers_per_view"]),
+                matches_per_view,
+                np.asarray(diag["photometric_ncc_per_view"]),
+                diag,
+            )
+
+        if obj.shape[0] < cfg.min_inliers:
+            return failed(
+                f"{obj.shape[0]} matches with valid depth, fewer than min_inliers={cfg.min_inliers}"
+            )
+
+        t0 = time.perf_counter()
+        solution, k_mat = self._solve(obj, img, goal.intrinsics, width, height, diag)
+        timing["pnp"] = 1e3 * (time.perf_counter() - t0)
+        if solution is None:
+            return failed("PnP failed with every solver")
+        inl_per_view = np.bincount(src[solution.inliers], minlength=n).astype(np.int64)
+        diag.update(
+            inliers=solution.n_inliers,
+            inliers_per_view=inl_per_view,
+            reproj_error_px=solution.reproj_px,
+            pnp_method=solution.method,
+        )
+        k_goal = _intrinsics_from_k(k_mat, width, height)
+        diag["hfov_deg"] = k_goal.hfov_deg
+        if solution.n_inliers < cfg.min_inliers:
+            return failed(
+                f"{solution.n_inliers} PnP inliers, fewer than min_inliers={cfg.min_inliers}"
+            )
+
+        photo_factor = 1.0
+        ncc_per_view = np.zeros(n)
+        if cfg.photometric_check:
+            t0 = time.perf_counter()
+            ranked = [k for k in np.argsort(-inl_per_view, kind="stable") if inl_per_view[k] >= 4]
+            sources = {
+                int(k): self._warp_source(views[k]) for k in ranked[: cfg.photometric_keyframes]
+            }
+            tw = min(cfg.photometric_width, width)
+            th = max(1, round(height * tw / width))
+            goal_grey = cv2.cvtColor(np.ascontiguousarray(goal.rgb), cv2.COLOR_RGB2GRAY)
+            goal_grey = (
+                cv2.resize(goal_grey, (tw, th), interpolation=cv2.INTER_AREA).astype(np.float32)
+                / 255.0
+            )
+            ncc, coverage, per = photometric_scores(
+                cv2, sources, solution.cam_from_world, goal_grey, k_goal.scaled(tw, th)
+            )
+            for k, value in per.items():
+                ncc_per_view[k] = value
+            timing["photometric"] = 1e3 * (time.perf_counter() - t0)
+            diag.update(
+                photometric_ncc=ncc,
+                photometric_coverage=coverage,
+                photometric_ncc_per_view=ncc_per_view,
+            )
+            if coverage < cfg.min_coverage:
+                return failed(
+                    f"photometric check: warped keyframes cover {coverage:.2f} of the goal view (< {cfg.min_coverage})"
+                )
+            if ncc < cfg.min_ncc:
+                return failed(f"photometric check: NCC {ncc:.2f} < min_ncc={cfg.min_ncc}")
+            # Eq. 7-8 input: the photometric agreement scales the confidence in [0.5, 1].
+            photo_factor = 0.5 + 0.5 * min(1.0, (ncc - cfg.min_ncc) / (cfg.good_ncc - cfg.min_ncc))
+        inlier_factor = min(1.0, solution.n_inliers / (3.0 * cfg.min_inliers))
+        confidence = inlier_factor * photo_factor
+        diag["confidence"] = confidence
+        world_from_cam = invert_se3(solution.cam_from_world)
+        ncc_value = diag["photometric_ncc"]
+        return _QueryResult(
+            world_from_cam,
+            k_goal,
+            confidence,
+            inl_per_view,
+            matches_per_view,
+            ncc_per_view,
+            diag,
+            ncc=float(ncc_value) if isinstance(ncc_value, float) else 1.0,
+        )
+
+    def _solve(
+        self,
+        obj: NDArray[np.float64],
+        img: NDArray[np.float64],
+        intrinsics: CameraIntrinsics | None,
+        width: int,
+        height: int,
+        diag: dict[str, object],
+    ) -> tuple[PnPSolution | None, NDArray[np.float64]]:
+        cfg = self.config
+        cv2 = self._cv2
+        kwargs = dict(
+            reproj_px=cfg.ransac_reproj_px,
+            iterations=cfg.ransac_iterations,
+            confidence=cfg.ransac_confidence,
+        )
+        if intrinsics is not None:
+            k = intrinsics.K
+            sol = solve_pnp_ransac(cv2, obj, img, k, **kwargs)  # type: ignore[arg-type]
+            if sol is None:
+                return None, k
+            return refine_pose(cv2, obj, img, k, sol, reproj_px=cfg.ransac_reproj_px), k
+        # Unknown goal intrinsics: search the field of view, keep the best inlier count.
+        best: tuple[PnPSolution, NDArray[np.float64]] | None = None
+        scores: dict[float, int] = {}
+        for hfov in cfg.hfov_grid_deg:
+            k = CameraIntrinsics.from_hfov(width, height, hfov).K
+            sol = solve_pnp_ransac(cv2, obj, img, k, **kwargs)  # type: ignore[arg-type]
+            scores[hfov] = 0 if sol is None else sol.n_inliers
+            if sol is not None and (
+                best is None
+                or sol.n_inliers > best[0].n_inliers
+                or (sol.n_inliers == best[0].n_inliers and sol.reproj_px < best[0].reproj_px)
+            ):
+                best = (sol, k)
+        diag["hfov_search"] = scores
+        if best is None:
+            return None, CameraIntrinsics.from_hfov(width, height, cfg.fallback_hfov_deg).K
+        sol, k = best
+        sol = refine_pose(cv2, obj, img, k, sol, reproj_px=cfg.ransac_reproj_px)
+        if cfg.refine_focal:
+            lo_deg = max(5.0, min(cfg.hfov_grid_deg) - 15.0)
+            hi_deg = min(175.0, max(cfg.hfov_grid_deg) + 15.0)
+
+            def f_of(deg: float) -> float:
+                return (width / 2.0) / math.tan(math.radians(deg) / 2.0)
+
+            sol, k = refine_pose_and_focal(
+                cv2,
+                obj,
+                img,
+                k,
+                sol,
+                reproj_px=cfg.ransac_reproj_px,
+                focal_bounds=(f_of(hi_deg), f_of(lo_deg)),
+            )
+        return sol, k
