@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav._validate import as_array, as_pose, as_poses, check_image
-from anyimagenav.errors import ShapeError
+from anyimagenav.errors import BackendError, ShapeError
 from anyimagenav.types import CameraIntrinsics
 
 __all__ = [
@@ -148,7 +148,11 @@ class MultiViewPrediction:
     """Backend-specific diagnostics (inlier counts, photometric scores, timings)."""
 
     def __post_init__(self) -> None:
-        poses = as_poses("world_from_cam", self.world_from_cam, atol=1e-4)
+        raw = np.asarray(self.world_from_cam, dtype=np.float64)
+        if not np.all(np.isfinite(raw)):
+            # A prediction is a backend's output: NaN here is the model failing, not bad input.
+            raise BackendError("world_from_cam: the backend returned non-finite poses (NaN or inf)")
+        poses = as_poses("world_from_cam", raw, atol=1e-4)
         n = poses.shape[0]
         if n == 0:
             raise ShapeError("world_from_cam", "at least one view", poses.shape)
