@@ -651,3 +651,20 @@ def test_aligner_continuous_across_the_collinear_threshold() -> None:
         alignment = Sim3Aligner().align(pred[:8], ref)
         errors.append(float(np.linalg.norm(alignment.apply(pred[8])[:3, 3] - goal[:3, 3])))
     assert max(errors) / min(errors) < 1.5
+
+
+def test_aligner_accepts_float32_model_poses() -> None:
+    """Model output in float32 is orthonormal to ~1e-7 only; the result is still rigid."""
+    rng = np.random.default_rng(8)
+    world_from_model = random_sim3(rng, 0.0)
+    ref, pred, goal, goal_pred = make_problem(rng, 6, world_from_model)
+    pred32 = pred.astype(np.float32).astype(np.float64)
+    goal32 = goal_pred.astype(np.float32).astype(np.float64)
+    alignment = Sim3Aligner().align(pred32, ref)
+    out = alignment.apply(goal32)
+    np.testing.assert_allclose(out[:3, :3].T @ out[:3, :3], np.eye(3), atol=1e-12)
+    pos_err, rot_err = goal_errors(alignment, goal32, goal)
+    assert pos_err < 1e-5
+    assert rot_err < 1e-3
+    with pytest.raises(ConventionError, match="world_from_cam"):
+        alignment.apply(goal_pred @ np.diag([1.001, 1.0, 1.0, 1.0]))

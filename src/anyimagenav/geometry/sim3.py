@@ -55,6 +55,13 @@ def _project_to_so3(m: NDArray[np.float64]) -> NDArray[np.float64]:
     return out
 
 
+def _nearest_rotations(rots: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Project (..., 3, 3) nearly orthonormal blocks onto SO(3) (float32 model output)."""
+    u, _, vt = np.linalg.svd(rots)
+    out: NDArray[np.float64] = u @ vt  # det stays +1: inputs passed the det > 0 check
+    return out
+
+
 def _rotation_angle_rad(rot: NDArray[np.float64]) -> NDArray[np.float64]:
     """(N,) geodesic angles of (N, 3, 3) rotations, accurate near 0 and pi.
 
@@ -168,7 +175,9 @@ class Sim3:
         out: NDArray[np.float64] = self.scale * (pts @ self.rotation.T) + self.translation
         return out
 
-    def apply_pose(self, world_from_cam: ArrayLike) -> NDArray[np.float64]:
+    def apply_pose(
+        self, world_from_cam: ArrayLike, *, atol: float = ROTATION_ATOL
+    ) -> NDArray[np.float64]:
         """Carry a rigid (4, 4) camera pose through the similarity.
 
         The camera centre moves like a point (``c R p + t``) and its
@@ -176,13 +185,21 @@ class Sim3:
 
         Args:
             world_from_cam: (4, 4) rigid pose in the similarity's source frame.
+            atol: Tolerance on the input's ``|R^T R - I|``; the rotation block is
+                projected onto SO(3) first, so the output is rigid to float64
+                precision even for float32 model output.
 
         Returns:
             (4, 4) rigid pose in the target frame.
+
+        Raises:
+            ShapeError: Not (4, 4).
+            DegenerateInputError: Non-finite entries.
+            ConventionError: Not rigid within ``atol``.
         """
-        pose = as_pose("world_from_cam", world_from_cam)
+        pose = as_pose("world_from_cam", world_from_cam, atol=atol)
         out = np.eye(4)
-        out[:3, :3] = self.rotation @ pose[:3, :3]
+        out[:3, :3] = self.rotation @ _nearest_rotations(pose[:3, :3])
         out[:3, 3] = self.scale * (self.rotation @ pose[:3, 3]) + self.translation
         return out
 
@@ -321,8 +338,10 @@ class Sim3AlignerConfig:
     allow_ill_conditioned: bool = False
     """Return a result flagged ``ill_conditioned`` instead of raising for
     ill-conditioned input. Undetermined input raises regardless."""
-    rotation_atol: float = ROTATION_ATOL
-    """Tolerance on ``|R^T R - I|`` of the input rotation blocks."""
+    rotation_atol: float = 1e-4
+    """Tolerance on ``|R^T R - I|`` of the input rotation blocks (the same as
+    :class:`~anyimagenav.backends.base.MultiViewPrediction`'s, for float32 model
+    output); blocks within it are projected onto SO(3) before use."""
 
     def __post_init__(self) -> None:
         if isinstance(self.min_views, bool) or not isinstance(self.min_views, int):
@@ -373,6 +392,8 @@ class Sim3Alignment:
     """False when the caller passed the scale."""
     reasons: tuple[str, ...] = field(default=())
     """Human-readable notes on every flag raised (collinear, ill-conditioned...)."""
+    rotation_atol: float = 1e-4
+    """Tolerance on the rotation block of poses passed to :meth:`apply`."""
 
     @property
     def scale(self) -> float:
@@ -406,7 +427,7 @@ class Sim3Alignment:
         Returns:
             (4, 4) rigid ``world_from_cam`` in the agent's world (Z-up, metres, OpenCV camera).
         """
-        return self.transform.apply_pose(world_from_cam)
+        return self.transform.apply_pose(world_from_cam, atol=self.rotation_atol)
 
     def predicted_goal_error_m(
         self,
@@ -455,7 +476,7 @@ class Sim3Alignment:
         except (TypeError, ValueError):
             shape = ()
         if shape == (4, 4):
-            pos = as_pose(name, value)[:3, 3]
+            pos = as_pose(name, value, atol=self.rotation_atol)[:3, 3]
         else:
             pos = as_array(name, value, (3,))
         if goal_pred is not None:
@@ -536,8 +557,8 @@ class Sim3Aligner:
                 correction).
         """
         cfg = self.config
-        pred = as_poses("pred_world_from_cam", pred_world_from_cam, atol=cfg.rotation_atol)
-        ref = as_poses("ref_world_from_cam", ref_world_from_cam, atol=cfg.rotation_atol)
+        pred = as_poses("pred_world_from_cam", pred_world_from_cam, atol=cfg.rotation_atol).copy()
+        ref = as_poses("ref_world_from_cam", ref_world_from_cam, atol=cfg.rotation_atol).copy()
         if pred.shape[0] != ref.shape[0]:
             raise ShapeError(
                 "ref_world_from_cam",
@@ -547,6 +568,8 @@ class Sim3Aligner:
         n = pred.shape[0]
         if n == 0:
             raise DegenerateInputError("align: no frames (N = 0)")
+        pred[:, :3, :3] = _nearest_rotations(pred[:, :3, :3])
+        ref[:, :3, :3] = _nearest_rotations(ref[:, :3, :3])
         scale_estimated = scale is None
         if scale is not None:
             known = float(scale)
@@ -669,4 +692,5 @@ class Sim3Aligner:
             ill_conditioned=bool(ill),
             scale_estimated=scale_estimated,
             reasons=tuple(reasons),
+            rotation_atol=cfg.rotation_atol,
         )
