@@ -1,0 +1,252 @@
+"""Pi3Geometry against a fake that follows Pi3's output conventions exactly.
+
+Pi3 cannot be installed from the package index, so ``FakePi3`` reproduces the
+upstream interface (yyfz/Pi3 @ 9fa3ddb): ``forward(imgs)`` with
+``(B, N, 3, H, W)`` in [0, 1] returns ``camera_poses (B, N, 4, 4)``
+camera-to-world in an arbitrary world frame (no reference view),
+``local_points (B, N, H, W, 3)`` in camera frames, ``points`` in the world and
+``conf (B, N, H, W, 1)`` logits; ``decoder`` alternates frame (even) and global
+(odd) blocks over ``patch_start_idx = 5`` register tokens plus patches.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from anyimagenav.backends._torch import recover_intrinsics_from_points  # noqa: E402
+from anyimagenav.backends.base import GeometryView  # noqa: E402
+from anyimagenav.backends.geometry.pi3 import Pi3Config, Pi3Geometry  # noqa: E402
+from anyimagenav.errors import BackendError, ConfigError, ShapeError  # noqa: E402
+from anyimagenav.types import CameraIntrinsics  # noqa: E402
+
+nn = torch.nn
+F = torch.nn.functional
+
+
+class FakeAttentionRope(nn.Module):
+    """Pi3's FlashAttentionRope layout: qkv -> (B, heads, 3, N, d), q_norm/k_norm, fused SDPA."""
+
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        self.num_heads = heads
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.q_norm = nn.LayerNorm(dim // heads)
+        self.k_norm = nn.LayerNorm(dim // heads)
+        self.proj = nn.Linear(dim, dim)
+        with torch.no_grad():  # tied query/key maps: alike tokens attend to each other
+            self.qkv.weight[dim : 2 * dim] = 3.0 * self.qkv.weight[:dim]
+            self.qkv.weight[:dim] *= 3.0
+            self.qkv.bias[dim : 2 * dim] = self.qkv.bias[:dim]
+
+    def forward(self, x, xpos=None):
+        b, n, c = x.shape
+        qkv = self.qkv(x).reshape(b, n, 3, self.num_heads, c // self.num_heads).transpose(1, 3)
+        q, k, v = (qkv[:, :, i] for i in range(3))
+        q, k = self.q_norm(q), self.k_norm(k)
+        x = F.scaled_dot_product_attention(q, k, v)
+        return self.proj(x.transpose(1, 2).reshape(b, n, c))
+
+
+class FakeBlockRope(nn.Module):
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim)
+        self.attn = FakeAttentionRope(dim, heads)
+
+    def forward(self, x, xpos=None):
+        return x + 0.1 * self.attn(self.norm1(x), xpos=xpos)
+
+
+def thumbnail(images01):
+    return F.adaptive_avg_pool2d(images01.float(), 6).flatten(1)
+
+
+class FakePi3(nn.Module):
+    """Known cameras in Pi3's conventions; views recognised by a pixel thumbnail."""
+
+    def __init__(self, world_from_cam, intrinsics, rgbs, depths, scales=(1.0,), dim=16):
+        super().__init__()
+        self.patch_size, self.patch_start_idx = 14, 5
+        self.patch_embed = nn.Conv2d(3, dim, 14, 14)
+        self.register_token = nn.Parameter(torch.randn(1, 1, 5, dim))
+        self.decoder = nn.ModuleList(FakeBlockRope(dim, 2) for _ in range(4))
+        self.register_buffer("image_mean", torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1))
+        self.register_buffer("image_std", torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1))
+        self.gt = np.asarray(world_from_cam, dtype=np.float64)
+        self.intr = list(intrinsics)
+        ref = torch.stack([torch.from_numpy(r).permute(2, 0, 1).float() / 255 for r in rgbs])
+        self.sig = thumbnail(ref)
+        self.depths = np.asarray(depths, dtype=np.float64)
+        self.scales = list(scales)
+        self.calls = 0
+        self.nan = False
+
+    def forward(self, imgs):
+        b, n, _, h, w = imgs.shape
+        ids = torch.cdist(thumbnail(imgs[0]), self.sig).argmin(dim=1).tolist()
+        x = (imgs.reshape(b * n, 3, h, w) - self.image_mean) / self.image_std
+        hidden = self.patch_embed(x).flatten(2).transpose(1, 2)
+        hidden = torch.cat(
+            [self.register_token.repeat(b, n, 1, 1).reshape(b * n, 5, -1), hidden], 1
+        )
+        hw = hidden.shape[1]
+        for i, blk in enumerate(self.decoder):
+            if i % 2 == 0:
+                hidden = hidden.reshape(b * n, hw, -1)
+            else:
+                hidden = hidden.reshape(b, n * hw, -1)
+            hidden = blk(hidden, xpos=None)
+        scale = self.scales[min(self.calls, len(self.scales) - 1)]
+        rng = np.random.default_rng(200 + self.calls)
+        self.calls += 1
+        model_world = np.eye(4)  # arbitrary: Pi3 has no reference view
+        model_world[:3, :3] = Rotation.random(random_state=rng).as_matrix()
+        model_world[:3, 3] = rng.normal(size=3)
+        poses = np.zeros((b, n, 4, 4))
+        local = np.zeros((b, n, h, w, 3))
+        jj, ii = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+        for j, i in enumerate(ids):
+            wfc = model_world @ self.gt[i]
+            wfc[:3, 3] *= scale
+            poses[:, j] = wfc  # camera-to-world
+            k = self.intr[i].scaled(w, h)
+            z = scale * self.depths[i] * (1.0 + 0.3 * ii / h)  # a slanted plane
+            local[:, j] = np.stack([(jj - k.cx) / k.fx * z, (ii - k.cy) / k.fy * z, z], -1)
+        if self.nan:
+            local[0, 0, 0, 0, 2] = np.nan
+        poses_t = torch.tensor(poses, dtype=torch.float32)
+        local_t = torch.tensor(local, dtype=torch.float32)
+        homog = torch.cat([local_t, torch.ones_like(local_t[..., :1])], -1)
+        points = torch.einsum("bnij,bnhwj->bnhwi", poses_t, homog)[..., :3]
+        return {
+            "points": points,
+            "local_points": local_t,
+            "conf": torch.full((b, n, h, w, 1), 3.0),
+            "camera_poses": poses_t,
+        }
+
+
+def make_scene(n, seed=0, size_hw=(60, 80)):
+    rng = np.random.default_rng(seed)
+    h, w = size_hw
+    intr = [CameraIntrinsics.from_hfov(w, h, float(f)) for f in rng.uniform(60, 100, n)]
+    poses, views = [], []
+    for _ in range(n):
+        pose = np.eye(4)
+        pose[:3, :3] = Rotation.from_euler("zyx", rng.uniform(-0.6, 0.6, 3)).as_matrix()
+        pose[:3, 3] = rng.uniform(-2, 2, 3)
+        poses.append(pose)
+        small = rng.integers(0, 256, (6, 8, 3)).astype(np.float64)
+        rgb = np.kron(small, np.ones((10, 10, 1)))[:h, :w]
+        views.append(
+            GeometryView(rgb=np.clip(rgb + rng.integers(-8, 8, (h, w, 3)), 0, 255).astype(np.uint8))
+        )
+    return np.array(poses), views, intr, 1.0 + 0.25 * np.arange(n)
+
+
+def fake_for(poses, views, intr, depths, **kw):
+    return FakePi3(poses, intr, [v.rgb for v in views], depths, **kw)
+
+
+def relative(poses):
+    return np.einsum("ij,njk->nik", np.linalg.inv(poses[0]), poses)
+
+
+def test_recover_intrinsics_from_points_is_exact():
+    k = CameraIntrinsics(fx=50.0, fy=40.0, cx=31.0, cy=22.5, width=64, height=48)
+    jj, ii = np.meshgrid(np.arange(64) + 0.5, np.arange(48) + 0.5)
+    z = 2.0 + 0.01 * jj
+    pts = np.stack([(jj - k.cx) / k.fx * z, (ii - k.cy) / k.fy * z, z], -1)
+    np.testing.assert_allclose(recover_intrinsics_from_points(pts), k.K, atol=1e-9)
+    with pytest.raises(BackendError, match="positive depth"):
+        recover_intrinsics_from_points(-pts)
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_round_trip_camera_to_world_reanchored(n):
+    poses, views, intr, depths = make_scene(n)
+    pred = Pi3Geometry(fake_for(poses, views, intr, depths), resolution=56).infer(views)
+    np.testing.assert_allclose(pred.world_from_cam, relative(poses), atol=1e-5)
+    np.testing.assert_allclose(pred.world_from_cam[0], np.eye(4), atol=1e-12)
+    for got, want in zip(pred.intrinsics, intr):
+        assert (got.width, got.height) == (80, 60)
+        np.testing.assert_allclose(
+            [got.fx, got.fy, got.cx, got.cy], [want.fx, want.fy, want.cx, want.cy], rtol=1e-4
+        )
+    assert pred.depth.shape == (n, 60, 80)
+    # conf is a logit: sigmoid(3) = 0.9526.
+    np.testing.assert_allclose(pred.depth_confidence, 1 / (1 + np.exp(-3.0)), rtol=1e-5)
+    assert pred.extras["model_input_size"] == (56, 42)
+
+
+def test_pixel_budget_sets_the_input_size():
+    poses, views, intr, depths = make_scene(2, seed=1)
+    pred = Pi3Geometry(fake_for(poses, views, intr, depths), max_pixels=60 * 80).infer(views)
+    w, h = pred.extras["model_input_size"]
+    assert w % 14 == 0 and h % 14 == 0 and w * h <= 60 * 80
+    assert (w, h) == (84, 56)  # round(80 / 14) = 6, round(60 / 14) = 4 patches; 4704 <= 4800
+    np.testing.assert_allclose(pred.world_from_cam, relative(poses), atol=1e-5)
+
+
+def test_chunks_share_view0_and_scale():
+    poses, views, intr, depths = make_scene(5, seed=2)
+    fake = fake_for(poses, views, intr, depths, scales=(2.0, 0.5))
+    pred = Pi3Geometry(fake, resolution=56, max_frames=3).infer(views)
+    assert pred.extras["chunks"] == [[0, 1, 2], [0, 3, 4]]
+    np.testing.assert_allclose(
+        pred.world_from_cam[:, :3, :3], relative(poses)[:, :3, :3], atol=1e-5
+    )
+    np.testing.assert_allclose(
+        pred.world_from_cam[:, :3, 3], 2.0 * relative(poses)[:, :3, 3], atol=1e-4
+    )
+
+
+def test_scores_and_hooks():
+    poses, views, intr, depths = make_scene(3, seed=3)
+    views = [views[0], views[1], GeometryView(rgb=views[0].rgb.copy())]
+    torch.manual_seed(0)
+    fake = fake_for(poses, views, intr, depths)
+    pred = Pi3Geometry(fake, resolution=56).infer(views)
+    assert pred.feature_scores[2] > pred.feature_scores[1]
+    assert pred.attention_scores[2] > pred.attention_scores[1]
+    last = fake.decoder[3]
+    assert not last._forward_hooks and not last.attn.q_norm._forward_hooks
+
+
+def test_nan_and_bad_input():
+    poses, views, intr, depths = make_scene(2, seed=4)
+    fake = fake_for(poses, views, intr, depths)
+    fake.nan = True
+    with pytest.raises(BackendError, match="non-finite"):
+        Pi3Geometry(fake, resolution=56).infer(views)
+    backend = Pi3Geometry(fake_for(poses, views, intr, depths), resolution=56)
+    with pytest.raises(ShapeError):
+        backend.infer([])
+    with pytest.raises(ShapeError):
+        backend.infer("not views")
+    native = Pi3Geometry(fake_for(poses, views, intr, depths), resolution=None, max_pixels=None)
+    with pytest.raises(ShapeError, match="multiple of 14"):
+        native.infer(views)
+
+
+def test_config_errors():
+    with pytest.raises(ConfigError):
+        Pi3Config(variant="pi4")
+    with pytest.raises(ConfigError):
+        Pi3Config(min_confidence=1.0)
+    with pytest.raises(ConfigError, match="exactly one"):
+        Pi3Geometry()
+    with pytest.raises(ConfigError, match="decoder"):
+        Pi3Geometry(nn.Linear(2, 2))
+
+
+def test_passes_the_conformance_check():
+    from anyimagenav.testing import check_geometry_backend, make_geometry_case
+
+    case = make_geometry_case(1, n_keyframes=3, image_size=(112, 84))
+    fake = FakePi3(case.world_from_cam, case.intrinsics, [v.rgb for v in case.views], [1.0] * 4)
+    check_geometry_backend(Pi3Geometry(fake, resolution=112), metric_world=False, case=case)
