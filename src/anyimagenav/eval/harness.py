@@ -168,22 +168,24 @@ def evaluate(
         if results_path.exists():
             latest = latest_by_id(read_results(results_path))
             done = {k for k, r in latest.items() if r.get("status") == STATUS_OK}
-    out.mkdir(parents=True, exist_ok=True)
-    if not (out / RUN_FILE).is_file():
-        write_json_atomic(out / RUN_FILE, run_info)
-
-    tasks = [
-        EpisodeTask(episode=ep, seed=episode_seed(base_seed, eid), config=cfg, runner=runner)
-        for ep, eid in zip(clean_eps, ids)
-        if eid not in done
-    ]
-    stream = None if isinstance(progress, bool) else progress
-    bar = ProgressBar(len(tasks), done=len(done), stream=stream, enabled=progress is not False)
+    # Start the executor before writing anything: an unreachable cluster must leave
+    # no half-made run directory behind.
     own = isinstance(executor, str)
     ex: Executor = (
         make_executor(executor, workers, ray_address) if isinstance(executor, str) else executor
     )
+    stream = None if isinstance(progress, bool) else progress
+    bar = ProgressBar(0, stream=stream, enabled=False)
     try:
+        out.mkdir(parents=True, exist_ok=True)
+        if not (out / RUN_FILE).is_file():
+            write_json_atomic(out / RUN_FILE, run_info)
+        tasks = [
+            EpisodeTask(episode=ep, seed=episode_seed(base_seed, eid), config=cfg, runner=runner)
+            for ep, eid in zip(clean_eps, ids)
+            if eid not in done
+        ]
+        bar = ProgressBar(len(tasks), done=len(done), stream=stream, enabled=progress is not False)
         with ResultsWriter(results_path) as writer:
             for record in ex.run(tasks):
                 writer.write(record)

@@ -34,6 +34,7 @@ __all__ = [
     "EpisodeTask",
     "execute_task",
     "load_runner",
+    "preflight",
 ]
 
 EpisodeRunner = Callable[[Mapping[str, Any], Mapping[str, Any], int], Mapping[str, Any]]
@@ -164,3 +165,21 @@ def execute_task(task: EpisodeTask) -> dict[str, Any]:
         )
     record["wall_time_s"] = round(time.perf_counter() - t0, 6)
     return record
+
+
+def preflight(path: str, config: Mapping[str, Any]) -> None:
+    """Check, before a run starts, that the runner can be loaded and accepts ``config``.
+
+    A runner may define ``preflight(config)`` (a function attribute, or a method of a
+    class runner) that raises :class:`~anyimagenav.errors.ConfigError` or
+    :class:`~anyimagenav.errors.MissingDependencyError` for settings it cannot run,
+    so a typo fails in one line instead of once per episode.
+
+    Raises:
+        ConfigError: The runner cannot be imported, or rejects ``config``.
+        MissingDependencyError: The config needs a package that is not installed.
+    """
+    runner = load_runner(path)
+    check = getattr(runner, "preflight", None)
+    if callable(check):
+        check(config)

@@ -1,0 +1,161 @@
+"""Named run configurations: the default, and the paper's ablation rows.
+
+A run configuration is plain JSON::
+
+    {"agent": {<AgentConfig overrides, nested or dotted>},
+     "sim": {<SimConfig overrides>}}
+
+``anyimagenav eval --config NAME|FILE.json`` takes a preset name below or a JSON
+file; ``anyimagenav ablate`` runs the ablation presets on the same episodes and
+prints one table (paper Table "Ablation study"). Each preset changes one thing.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from anyimagenav.errors import ConfigError, format_choices
+
+__all__ = ["ABLATIONS", "PRESETS", "Preset", "resolve_config"]
+
+
+@dataclass(frozen=True, slots=True)
+class Preset:
+    """A named configuration change."""
+
+    name: str
+    """Short key, used on the command line and as the run directory name."""
+    title: str
+    """The paper's row title."""
+    config: dict[str, Any] = field(default_factory=dict)
+    """Overrides of the run configuration."""
+    group: str = ""
+    """Table section: "Frontier Exploration" or "Geometric Verification and Localization"."""
+
+
+_EXPLORE = "Frontier Exploration ablations"
+_GEOM = "Geometric Verification and Localization ablations"
+
+
+def _scorer(w_s: float, w_d: float, w_h: float, w_e: float) -> dict[str, Any]:
+    # Eq. 5 weights; a single-factor row keeps one term and zeroes the others.
+    return {"agent": {"scorer": {"w_s": w_s, "w_d": w_d, "w_h": w_h, "w_e": w_e}}}
+
+
+ABLATIONS: tuple[Preset, ...] = (
+    Preset("full", "Full AnyImageNav", {}, ""),
+    Preset("s_only", "score with only relevance score S", _scorer(1.0, 0.0, 0.0, 0.0), _EXPLORE),
+    Preset("d_only", "score with only geodesic distance D", _scorer(0.0, 1.0, 0.0, 0.0), _EXPLORE),
+    Preset("e_only", "score with only information gain E", _scorer(0.0, 0.0, 0.0, 1.0), _EXPLORE),
+    Preset(
+        "plain_fmm",
+        "w/o safe FMMPlanner (plain FMMPlanner)",
+        {"agent": {"planner": {"obstacle_weight": 0.0}}},
+        _EXPLORE,
+    ),
+    Preset(
+        "theta_0010",
+        "relevance threshold theta = 0.0010",
+        {"agent": {"gate": {"mode": "absolute", "theta": 0.0010}}},
+        _EXPLORE,
+    ),
+    Preset(
+        "theta_0018",
+        "relevance threshold theta = 0.0018",
+        {"agent": {"gate": {"mode": "absolute", "theta": 0.0018}}},
+        _EXPLORE,
+    ),
+    Preset(
+        "clip",
+        "replace DINOv2 with CLIP visual encoder",
+        {"agent": {"backends": {"feature": "clip"}}},
+        _EXPLORE,
+    ),
+    Preset(
+        "tau_005", "confidence threshold tau = 0.05", {"agent": {"verifier": {"tau": 0.05}}}, _GEOM
+    ),
+    Preset(
+        "tau_015", "confidence threshold tau = 0.15", {"agent": {"verifier": {"tau": 0.15}}}, _GEOM
+    ),
+    Preset(
+        "short_mem_2",
+        "short memory length |H_short| = 2",
+        {"agent": {"verifier": {"m": 2}, "keyframes": {"short_m": 2}}},
+        _GEOM,
+    ),
+    Preset(
+        "short_mem_6",
+        "short memory length |H_short| = 6",
+        {"agent": {"verifier": {"m": 6}, "keyframes": {"short_m": 6}}},
+        _GEOM,
+    ),
+    Preset(
+        "no_refinement",
+        "w/o Confidence-Monitored Refinement",
+        {"agent": {"refiner": {"enabled": False}}},
+        _GEOM,
+    ),
+)
+"""The paper's ablation rows, in its table order (``full`` first)."""
+
+PRESETS: dict[str, Preset] = {
+    "default": Preset("default", "the paper's defaults", {}),
+    "continuous": Preset(
+        "continuous",
+        "continuous actions (MoveBy) for the finest last meter",
+        {"agent": {"actions": {"mode": "continuous"}}},
+    ),
+    **{p.name: p for p in ABLATIONS},
+}
+"""Every name ``--config`` accepts."""
+
+
+def _copy(data: dict[str, Any]) -> dict[str, Any]:
+    out: dict[str, Any] = json.loads(json.dumps(data))
+    return out
+
+
+def resolve_config(spec: str | Mapping[str, Any] | None) -> dict[str, Any]:
+    """Turn ``--config``'s value into a run configuration dict.
+
+    Args:
+        spec: ``None`` (the defaults), a preset name, a path to a JSON file, inline
+            JSON (starting with ``{``), or a dict.
+
+    Raises:
+        ConfigError: Unknown preset, unreadable or malformed JSON, or not an object.
+    """
+    if spec is None:
+        return {}
+    if isinstance(spec, Mapping):
+        return _copy(dict(spec))
+    if spec in PRESETS:
+        return _copy(PRESETS[spec].config)
+    text: str
+    where: str
+    if spec.lstrip().startswith("{"):
+        text, where = spec, "--config"
+    elif Path(spec).is_file():
+        text, where = Path(spec).read_text(encoding="utf-8"), spec
+    else:
+        raise ConfigError(
+            f"unknown config preset {spec!r} (and no such file); choose one of "
+            f"{format_choices(list(PRESETS))} or pass a JSON file"
+        )
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(f"{where}: not valid JSON ({exc.msg} at line {exc.lineno})") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: a config must be a JSON object")
+    unknown = set(data) - {"agent", "sim", "synthetic", "rerun"}
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown top-level config keys {sorted(unknown)}; "
+            "expected 'agent' and/or 'sim'"
+        )
+    return data
