@@ -7,10 +7,46 @@ with ``origin_xy_m = (ox, oy)`` the corner of cell (0, 0); see :mod:`anyimagenav
 
 from anyimagenav.mapping.grid import GridSpec, embed
 from anyimagenav.mapping.occupancy import OccupancyMap, OccupancyMapConfig
+from anyimagenav.mapping.relevance import (
+    ProjectedCone,
+    RelevanceGate,
+    RelevanceGateConfig,
+    RelevanceMap,
+    RelevanceMapConfig,
+    column_max_depth,
+    cone_mask,
+    fuse_confidence_weighted,
+    gaussian_row_weights,
+    project_relevance,
+    row_weighted_max,
+)
+from anyimagenav.mapping.similarity import (
+    best_match_relevance,
+    dense_relevance,
+    mutual_nn_fraction,
+    normalise_relevance,
+    positional_relevance,
+)
 
 __all__ = [
     "GridSpec",
     "OccupancyMap",
     "OccupancyMapConfig",
+    "ProjectedCone",
+    "RelevanceGate",
+    "RelevanceGateConfig",
+    "RelevanceMap",
+    "RelevanceMapConfig",
+    "best_match_relevance",
+    "column_max_depth",
+    "cone_mask",
+    "dense_relevance",
     "embed",
+    "fuse_confidence_weighted",
+    "gaussian_row_weights",
+    "mutual_nn_fraction",
+    "normalise_relevance",
+    "positional_relevance",
+    "project_relevance",
+    "row_weighted_max",
 ]
