@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from anyimagenav.geometry import Sim3, Sim3Aligner, Sim3AlignerConfig, look_at, yaw_of
 from anyimagenav.eval.metrics import heading_error_deg, position_error_m
+from anyimagenav.geometry import Sim3, Sim3Aligner, Sim3AlignerConfig, look_at, yaw_of
 from anyimagenav.geometry.transforms import rot_z
 
 
