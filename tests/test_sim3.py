@@ -359,6 +359,7 @@ def test_aligner_turning_in_place_needs_known_scale() -> None:
     assert rot_err < 1e-7
     assert alignment.spread_m == 0.0
     assert alignment.collinear  # conditioning 0 is reported as collinear
+    assert any("coincident" in r for r in alignment.reasons)
     with pytest.raises(DegenerateInputError, match="reference camera centres are coincident"):
         Sim3Aligner().align(pred, ref)
 
@@ -605,6 +606,8 @@ def test_aligner_non_finite_and_non_rigid() -> None:
     for bad_scale in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(DegenerateInputError, match="scale"):
             Sim3Aligner().align(pred, ref, scale=bad_scale)
+    with pytest.raises(ShapeError, match="scale"):
+        Sim3Aligner().align(pred, ref, scale="2")  # type: ignore[arg-type]
     alignment = Sim3Aligner().align(pred, ref)
     with pytest.raises(ConventionError, match="world_from_cam"):
         alignment.apply(np.diag([1.0, 2.0, 1.0, 1.0]))

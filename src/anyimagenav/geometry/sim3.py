@@ -3,8 +3,9 @@
 A geometry model returns camera poses in its own canonical frame, with an
 arbitrary scale; the agent records the same cameras in its metric world.
 :class:`Sim3Aligner` finds the similarity ``world_from_model`` that maps the
-first onto the second (paper Eq. 9, then the orientation correction Eq. 10
-``orient_fix``) and transfers the goal camera with it (the paper's Step 3).
+first onto the second (paper Eq. 9, then the orientation correction, the
+paper's equation ``orient_fix``) and transfers the goal camera with it (the
+paper's Step 3).
 
 Notation (Umeyama 1991, "Least-squares estimation of transformation
 parameters between two point patterns", IEEE TPAMI 13(4)): source points
@@ -572,6 +573,8 @@ class Sim3Aligner:
         ref[:, :3, :3] = _nearest_rotations(ref[:, :3, :3])
         scale_estimated = scale is None
         if scale is not None:
+            if isinstance(scale, bool) or not isinstance(scale, (int, float, np.number)):
+                raise ShapeError("scale", "a positive real number or None", type(scale).__name__)
             known = float(scale)
             if not math.isfinite(known) or known <= 0.0:
                 raise DegenerateInputError(f"scale: must be finite and > 0, got {scale}")
@@ -622,7 +625,12 @@ class Sim3Aligner:
                 "(scale poorly determined)"
             )
         if collinear:
-            if cfg.orientation_correction:
+            if cfg.orientation_correction and _is_coincident(y, spread_y):
+                reasons.append(
+                    "coincident reference centres (the agent only turned): rotation taken "
+                    "from camera orientations, translation from the centroid"
+                )
+            elif cfg.orientation_correction:
                 reasons.append(
                     f"collinear reference centres (s2/s1 = {conditioning:.2e}): rotation taken "
                     "from camera orientations"
