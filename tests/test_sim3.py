@@ -422,8 +422,8 @@ def test_alignment_apply_is_rigid_and_hand_worked() -> None:
 
 def noisy_problem(
     seed: int, noise: float, n: int = 8, collinear: bool = False
-) -> tuple[Sim3Alignment, float]:
-    """Goal error for predictions with relative position noise ``noise`` and ``noise`` rad rotation."""
+) -> tuple[Sim3Alignment, float, F64]:
+    """Alignment, goal error and true goal for predictions with ``noise`` m and ``noise`` rad noise."""
     rng = np.random.default_rng(seed)
     world_from_model = random_sim3(rng, rng.uniform(-1.0, 1.0))
     ref, pred, goal, goal_pred = make_problem(rng, n, world_from_model, collinear=collinear)
@@ -436,7 +436,7 @@ def noisy_problem(
         target[:3, 3] += dirs[k, :3] * noise * unit
     alignment = Sim3Aligner().align(pred, ref)
     out = alignment.apply(goal_pred)
-    return alignment, float(np.linalg.norm(out[:3, 3] - goal[:3, 3]))
+    return alignment, float(np.linalg.norm(out[:3, 3] - goal[:3, 3])), goal
 
 
 @pytest.mark.parametrize("collinear", [False, True])
@@ -460,11 +460,8 @@ def test_aligner_degrades_gracefully(collinear: bool) -> None:
 def test_predicted_goal_error_tracks_actual_error() -> None:
     actual, predicted = [], []
     for seed in range(60):
-        alignment, err = noisy_problem(seed, 0.02)
+        alignment, err, goal = noisy_problem(seed, 0.02)
         actual.append(err)
-        rng = np.random.default_rng(seed)
-        world_from_model = random_sim3(rng, rng.uniform(-1.0, 1.0))
-        _, _, goal, _ = make_problem(rng, 8, world_from_model)
         predicted.append(alignment.predicted_goal_error_m(goal))
     a, p = np.array(actual), np.array(predicted)
     assert np.all(np.isfinite(p)) and np.all(p > 0)
