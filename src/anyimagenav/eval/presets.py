@@ -60,13 +60,13 @@ ABLATIONS: tuple[Preset, ...] = (
     Preset(
         "theta_0010",
         "relevance threshold theta = 0.0010",
-        {"agent": {"gate": {"mode": "absolute", "theta": 0.0010}}},
+        {"agent": {"gate": {"mode": "absolute", "absolute_theta": 0.0010}}},
         _EXPLORE,
     ),
     Preset(
         "theta_0018",
         "relevance threshold theta = 0.0018",
-        {"agent": {"gate": {"mode": "absolute", "theta": 0.0018}}},
+        {"agent": {"gate": {"mode": "absolute", "absolute_theta": 0.0018}}},
         _EXPLORE,
     ),
     Preset(
