@@ -1,0 +1,79 @@
+"""Simulators: the :class:`Simulator` protocol, the built-in CPU mesh simulator,
+procedural scenes, navigability, episodes, and the optional Habitat and Gymnasium adapters.
+
+Importing this package loads no heavy dependency (open3d, cv2, skfmm are
+imported when a simulator, scene or grid is built).
+"""
+
+from anyimagenav.actions import DiscreteAction, MoveBy
+from anyimagenav.sim.base import (
+    AgentBodyConfig,
+    AgentState,
+    GoalImage,
+    SensorConfig,
+    SimConfig,
+    Simulator,
+    camera_world_from_cam,
+)
+from anyimagenav.sim.episodes import (
+    DIFFICULTY_RANGES_M,
+    EPISODE_SCHEMA,
+    Episode,
+    ImageNavEpisode,
+    InstanceImageNavEpisode,
+    TaskSettings,
+    difficulty_of,
+    generate_episodes,
+    habitat_imagenav_goal_yaw,
+    load_episodes,
+    read_habitat_episodes,
+    save_episodes,
+)
+from anyimagenav.sim.mesh_sim import MeshSimulator, RaycastRenderer, move_body
+from anyimagenav.sim.navigability import Navigability, detect_floor_z, navigability_for
+from anyimagenav.sim.scenes import (
+    MeshBuilder,
+    ProceduralScene,
+    ProceduralSceneConfig,
+    Scene,
+    SceneObject,
+    SceneRef,
+    scene_from_ref,
+)
+
+__all__ = [
+    "DIFFICULTY_RANGES_M",
+    "EPISODE_SCHEMA",
+    "AgentBodyConfig",
+    "AgentState",
+    "DiscreteAction",
+    "Episode",
+    "GoalImage",
+    "ImageNavEpisode",
+    "InstanceImageNavEpisode",
+    "MeshBuilder",
+    "MeshSimulator",
+    "MoveBy",
+    "Navigability",
+    "ProceduralScene",
+    "ProceduralSceneConfig",
+    "RaycastRenderer",
+    "Scene",
+    "SceneObject",
+    "SceneRef",
+    "SensorConfig",
+    "SimConfig",
+    "Simulator",
+    "TaskSettings",
+    "camera_world_from_cam",
+    "detect_floor_z",
+    "difficulty_of",
+    "generate_episodes",
+    "habitat_imagenav_goal_yaw",
+    "load_episodes",
+    "move_body",
+    "navigability_for",
+    "read_habitat_episodes",
+    "save_episodes",
+    "scene_from_ref",
+]
