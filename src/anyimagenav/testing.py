@@ -17,8 +17,9 @@ determinism and the rejection of bad input.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -48,6 +49,9 @@ __all__ = [
     "procedural_texture",
     "yaw_error_deg",
 ]
+
+
+_T = TypeVar("_T")
 
 
 class ConformanceError(AnyImageNavError, AssertionError):
@@ -510,9 +514,17 @@ def _fail(backend: object, message: str) -> ConformanceError:
     return ConformanceError(f"backend {name!r}: {message}")
 
 
-def _expect_rejection(backend: object, what: str, call: object) -> None:
+def _call(backend: object, what: str, call: Callable[..., _T], *args: object) -> _T:
+    """Run ``call(*args)`` on *valid* input; any exception is a conformance failure."""
     try:
-        call()  # type: ignore[operator]
+        return call(*args)
+    except Exception as exc:
+        raise _fail(backend, f"{what} raised {type(exc).__name__}: {exc}") from exc
+
+
+def _expect_rejection(backend: object, what: str, call: Callable[[], object]) -> None:
+    try:
+        call()
     except (BackendError, ShapeError):
         return
     except Exception as exc:
@@ -550,7 +562,7 @@ def check_feature_backend(
         k = CameraIntrinsics.from_hfov(width, height, 80.0)
         rgb, _ = room.render(look_at(eye, eye + np.array([1.0, 0.6, -0.1])), k)
         other, _ = room.render(look_at(eye, eye + np.array([-1.0, -0.5, 0.0])), k)
-        fm = backend.extract(rgb)
+        fm = _call(backend, f"extract() on a valid {width}x{height} image", backend.extract, rgb)
         if not isinstance(fm, FeatureMap):
             raise _fail(backend, f"extract() returned {type(fm).__name__}, not FeatureMap")
         if fm.features.dtype != np.float32 or not np.all(np.isfinite(fm.features)):
@@ -573,12 +585,12 @@ def check_feature_backend(
         dims = d
         if float(fm.features.reshape(-1, d).std(axis=0).max()) <= 0.0:
             raise _fail(backend, "every patch of a textured image got the same descriptor")
-        again = backend.extract(rgb.copy())
+        again = _call(backend, "extract() (second call)", backend.extract, rgb.copy())
         if again.features.shape != fm.features.shape or not np.allclose(
             again.features, fm.features, rtol=1e-4, atol=1e-5
         ):
             raise _fail(backend, "extract() is not deterministic (same image, different features)")
-        fo = backend.extract(other)
+        fo = _call(backend, "extract() on a second image", backend.extract, other)
         if fo.features.shape == fm.features.shape and np.array_equal(fo.features, fm.features):
             raise _fail(backend, "different images gave identical features")
     rgb_ok = np.zeros((image_sizes[0][1], image_sizes[0][0], 3), np.uint8)
@@ -632,7 +644,7 @@ def check_geometry_backend(
     case = case if case is not None else make_geometry_case(seed)
     views = list(case.views)
     n = len(views)
-    pred = backend.infer(views)
+    pred = _call(backend, "infer() on a valid synthetic case", backend.infer, views)
     if not isinstance(pred, MultiViewPrediction):
         raise _fail(backend, f"infer() returned {type(pred).__name__}, not MultiViewPrediction")
     if pred.n_views != n:
@@ -696,7 +708,7 @@ def check_geometry_backend(
                 )
             except ConformanceError as exc:
                 raise _fail(backend, str(exc)) from exc
-    again = backend.infer(list(case.views))
+    again = _call(backend, "infer() (second call)", backend.infer, list(case.views))
     same = (
         again.n_views == n
         and np.array_equal(np.asarray(again.pose_valid), valid)

@@ -83,13 +83,21 @@ def _l2_normalise(x: NDArray[np.float32], axis: int = -1) -> NDArray[np.float32]
     return out
 
 
-def _pool(values: NDArray[np.float32], rows: int, cols: int, cell: int) -> NDArray[np.float32]:
-    """Sum (rows*cell, cols*cell, c) over cell x cell blocks -> (rows, cols, c)."""
-    c = values.shape[-1]
-    out: NDArray[np.float32] = values.reshape(rows, cell, cols, cell, c).sum(
-        axis=(1, 3), dtype=np.float32
-    )
+def _cell_index(height: int, width: int, cell: int) -> NDArray[np.intp]:
+    """(height, width) row-major index of the cell x cell block each pixel falls in."""
+    r = np.arange(height) // cell
+    c = np.arange(width) // cell
+    out: NDArray[np.intp] = r[:, None] * (width // cell) + c[None, :]
     return out
+
+
+def _patch_histogram(
+    idx: NDArray[np.intp], n_bins: int, rows: int, cols: int, cell: int
+) -> NDArray[np.float32]:
+    """L2-normalised per-patch histogram of integer bin indices (H, W) -> (rows, cols, n_bins)."""
+    patch = _cell_index(rows * cell, cols * cell, cell)
+    hist = np.bincount((patch * n_bins + idx).ravel(), minlength=rows * cols * n_bins)
+    return _l2_normalise(hist.astype(np.float32).reshape(rows, cols, n_bins))
 
 
 class HandcraftedFeatures:
@@ -155,22 +163,26 @@ class HandcraftedFeatures:
             grey = cv2.GaussianBlur(grey, (0, 0), cfg.blur_sigma_px)
         gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
         gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
-        mag = np.sqrt(gx * gx + gy * gy)
+        mag, angle = cv2.cartToPolar(gx, gy)  # angle in [0, 2 pi)
         # Unsigned orientation in [0, nbins): soft-assign to the two nearest bins.
         nb = cfg.orientation_bins
-        pos = (np.arctan2(gy, gx) % np.pi) * (nb / np.pi) - 0.5
+        pos = np.fmod(angle, np.float32(np.pi)) * np.float32(nb / np.pi) - np.float32(0.5)
         lo = np.floor(pos)
-        frac = (pos - lo).astype(np.float32)
+        frac = pos - lo
         lo_i = lo.astype(np.intp) % nb
         hi_i = (lo_i + 1) % nb
         h, w = grey.shape
-        hist = np.zeros((h * w, nb), np.float32)
-        flat = np.arange(h * w)
-        # Each pixel hits two distinct bins, so plain fancy assignment has no duplicates.
-        hist[flat, lo_i.ravel()] = (mag * (1.0 - frac)).ravel()
-        hist[flat, hi_i.ravel()] += (mag * frac).ravel()
         half = cfg.stride_px // 2
-        cells = _pool(hist.reshape(h, w, nb), 2 * rows, 2 * cols, half)
+        cell_id = _cell_index(h, w, half)
+        n_cells = (h // half) * (w // half)
+        # Histogram per sub-cell in one bincount over (cell, bin) pairs.
+        flat_cell = cell_id.ravel() * nb
+        cells = np.bincount(
+            np.concatenate([flat_cell + lo_i.ravel(), flat_cell + hi_i.ravel()]),
+            weights=np.concatenate([(mag - mag * frac).ravel(), (mag * frac).ravel()]),
+            minlength=n_cells * nb,
+        ).astype(np.float32)
+        cells = cells.reshape(2 * rows, 2 * cols, nb)
         # 2 x 2 sub-cells of each patch -> one block (L2-Hys, Dalal & Triggs).
         block = cells.reshape(rows, 2, cols, 2, nb).transpose(0, 2, 1, 3, 4)
         block = block.reshape(rows, cols, 4 * nb)
@@ -185,9 +197,7 @@ class HandcraftedFeatures:
         r = np.clip((rgbf[..., 0] + 1.0) / total * 1.5, 0.0, 0.999)
         g = np.clip((rgbf[..., 1] + 1.0) / total * 1.5, 0.0, 0.999)
         idx = (r * nb).astype(np.intp) * nb + (g * nb).astype(np.intp)
-        onehot = np.zeros((*idx.shape, nb * nb), np.float32)
-        np.put_along_axis(onehot, idx[..., None], np.float32(1.0), axis=-1)
-        return _l2_normalise(_pool(onehot, rows, cols, cfg.stride_px))
+        return _patch_histogram(idx, nb * nb, rows, cols, cfg.stride_px)
 
     def _lightness_block(
         self, grey: NDArray[np.float32], rows: int, cols: int
@@ -197,6 +207,4 @@ class HandcraftedFeatures:
         # Relative to the image mean: a global exposure gain leaves this block unchanged.
         rel = grey / max(float(grey.mean()), 1.0)
         idx = np.clip(rel * (nb / 2.0), 0, nb - 1e-3).astype(np.intp)
-        onehot = np.zeros((*idx.shape, nb), np.float32)
-        np.put_along_axis(onehot, idx[..., None], np.float32(1.0), axis=-1)
-        return _l2_normalise(_pool(onehot, rows, cols, cfg.stride_px))
+        return _patch_histogram(idx, nb, rows, cols, cfg.stride_px)
