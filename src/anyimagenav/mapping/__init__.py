@@ -5,6 +5,13 @@ Grid convention: ``row = floor((y - oy)/cell_m)``, ``col = floor((x - ox)/cell_m
 with ``origin_xy_m = (ox, oy)`` the corner of cell (0, 0); see :mod:`anyimagenav.mapping.grid`.
 """
 
+from anyimagenav.mapping.frontiers import (
+    Frontier,
+    FrontierConfig,
+    extract_frontiers,
+    frontier_cells,
+    heading_deviation_deg,
+)
 from anyimagenav.mapping.grid import GridSpec, embed
 from anyimagenav.mapping.occupancy import OccupancyMap, OccupancyMapConfig
 from anyimagenav.mapping.relevance import (
@@ -29,6 +36,8 @@ from anyimagenav.mapping.similarity import (
 )
 
 __all__ = [
+    "Frontier",
+    "FrontierConfig",
     "GridSpec",
     "OccupancyMap",
     "OccupancyMapConfig",
@@ -42,8 +51,11 @@ __all__ = [
     "cone_mask",
     "dense_relevance",
     "embed",
+    "extract_frontiers",
+    "frontier_cells",
     "fuse_confidence_weighted",
     "gaussian_row_weights",
+    "heading_deviation_deg",
     "mutual_nn_fraction",
     "normalise_relevance",
     "positional_relevance",
