@@ -94,12 +94,12 @@ def load_episode_file(
     """
     data = read_json_file(path)
     if _is_anyimagenav(data) or _is_habitat(data):
-        from anyimagenav.eval import sim_episodes
+        from anyimagenav.eval.sim_episodes import load_anyimagenav_set, load_habitat_set
 
         try:
             if _is_anyimagenav(data):
-                return sim_episodes.load_anyimagenav_set(path)
-            return sim_episodes.load_habitat_set(path, scene_dir=scene_dir)
+                return load_anyimagenav_set(path)
+            return load_habitat_set(path, scene_dir=scene_dir)
         except ConfigError:
             raise
         except (AnyImageNavError, KeyError, TypeError, ValueError) as exc:

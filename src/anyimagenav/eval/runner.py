@@ -53,6 +53,8 @@ WORKER_ENV: dict[str, str] = {
     "VECLIB_MAXIMUM_THREADS": "1",
     # Same string hashing in every worker.
     "PYTHONHASHSEED": "0",
+    # The built-in simulator's ray casting: one thread per worker too.
+    "ANYIMAGENAV_SIM_THREADS": "1",
 }
 """Environment given to process-pool and Ray workers before they import numpy."""
 

@@ -1,0 +1,211 @@
+"""The default episode runner: the reference agent in the built-in simulator.
+
+:class:`AgentEpisodeRunner` is what ``anyimagenav eval`` runs per episode. One
+instance lives in each worker; it keeps the last few scenes it built (procedural
+scenes take seconds to generate) and builds a fresh simulator and a fresh agent
+for every episode, so no state leaks from one episode to the next and results do
+not depend on which worker ran what, or in which order.
+
+The run configuration (JSON) is turned into typed configs here:
+
+- ``config["task"]``: the episode set's task settings (sensor, action space and
+  step sizes, success distance, step budget; see
+  :mod:`anyimagenav.eval.sim_episodes`),
+- ``config["agent"]``: :class:`~anyimagenav.agent.AgentConfig` overrides,
+- ``config["sim"]``: :class:`~anyimagenav.sim.SimConfig` overrides,
+- ``config["rerun"]["dir"]``: write one rerun recording per episode there.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections import OrderedDict
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from anyimagenav.eval.overrides import apply_overrides
+
+__all__ = ["AgentEpisodeRunner", "build_configs"]
+
+_SCENE_CACHE_SIZE = 2
+
+
+def _default_types() -> dict[str, Any]:
+    # AgentConfig fields whose default is None ("the component's defaults").
+    from anyimagenav.exploration import FrontierScorerConfig
+    from anyimagenav.mapping.relevance import RelevanceGateConfig, RelevanceMapConfig
+
+    return {
+        "relevance": RelevanceMapConfig,
+        "gate": RelevanceGateConfig,
+        "scorer": FrontierScorerConfig,
+    }
+
+
+def build_configs(config: Mapping[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
+    """``(AgentConfig, SimConfig, task settings)`` from a run configuration.
+
+    Task settings come first (the simulator's sensor and step sizes, and the
+    agent's matching action space and budget), then the explicit ``agent`` and
+    ``sim`` overrides.
+
+    Raises:
+        ConfigError: Unknown keys or invalid values (the message names the key).
+    """
+    from anyimagenav.agent import AgentConfig
+    from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS
+    from anyimagenav.sim import SimConfig
+
+    task = {**DEFAULT_SETTINGS, **dict(config.get("task") or {})}
+    sim_base = {
+        "sensor": dict(task.get("sensor") or {}),
+        "forward_step_m": float(task["forward_step_m"]),
+        "turn_deg": float(task["turn_deg"]),
+        "look_deg": float(task.get("look_deg", 30.0)),
+    }
+    sim_cfg = apply_overrides(SimConfig(), sim_base, prefix="task")
+    sim_cfg = apply_overrides(sim_cfg, dict(config.get("sim") or {}), prefix="sim")
+    agent_base = {
+        "actions": {
+            "mode": str(task["action_space"]),
+            "forward_step_m": sim_cfg.forward_step_m,
+            "turn_deg": sim_cfg.turn_deg,
+            "max_forward_m": sim_cfg.max_forward_m,
+            "max_turn_deg": sim_cfg.max_turn_deg,
+        },
+        "max_steps": int(task["max_steps"]),
+    }
+    types = _default_types()
+    agent_cfg = apply_overrides(AgentConfig(), agent_base, prefix="task", default_types=types)
+    agent_cfg = apply_overrides(
+        agent_cfg, dict(config.get("agent") or {}), prefix="agent", default_types=types
+    )
+    return agent_cfg, sim_cfg, task
+
+
+def _finite_or_none(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+class AgentEpisodeRunner:
+    """``runner(episode_record, config, seed) -> result`` with the reference agent."""
+
+    def __init__(self) -> None:
+        self._scenes: OrderedDict[str, Any] = OrderedDict()
+        # Ray-cast threads: all cores in a serial run, one per process/Ray worker.
+        self._sim_threads = int(os.environ.get("ANYIMAGENAV_SIM_THREADS", "0") or 0)
+
+    def preflight(self, config: Mapping[str, Any]) -> None:
+        """Build the configs and an agent once, so bad settings fail before the run.
+
+        Raises:
+            ConfigError: Unknown or invalid config keys.
+            MissingDependencyError: A backend's package is missing.
+            BackendError: A backend cannot be built (e.g. no local weights).
+        """
+        from anyimagenav.agent import AnyImageNavAgent
+
+        agent_cfg, _, _ = build_configs(config)
+        AnyImageNavAgent(agent_cfg)
+        if (config.get("rerun") or {}).get("dir"):
+            from anyimagenav._optional import require
+
+            require("rerun", extra="viz", purpose="rerun logging (--rerun)")
+
+    def _scene(self, ref: Mapping[str, Any]) -> Any:
+        from anyimagenav.sim.scenes import scene_from_ref
+
+        key = json.dumps(dict(ref), sort_keys=True)
+        if key in self._scenes:
+            self._scenes.move_to_end(key)
+            return self._scenes[key]
+        scene = scene_from_ref(dict(ref))
+        self._scenes[key] = scene
+        while len(self._scenes) > _SCENE_CACHE_SIZE:
+            self._scenes.popitem(last=False)
+        return scene
+
+    def __call__(
+        self, episode: Mapping[str, Any], config: Mapping[str, Any], seed: int
+    ) -> dict[str, Any]:
+        """Run one episode and return its result fields."""
+        from anyimagenav.agent import AnyImageNavAgent, run_episode
+        from anyimagenav.eval.sim_episodes import episode_from_record
+        from anyimagenav.sim import MeshSimulator
+
+        agent_cfg, sim_cfg, task = build_configs(config)
+        ep = episode_from_record(episode)
+        scene = self._scene(episode["episode"]["scene"])
+        # The simulator derives its per-episode noise from (seed, episode id) itself;
+        # ours already depends on both.
+        sim_cfg = apply_overrides(sim_cfg, {"seed": int(seed) % (2**31)}, prefix="sim")
+        sim: Any = MeshSimulator(scene, sim_cfg, nthreads=self._sim_threads)
+        agent = AnyImageNavAgent(agent_cfg)
+        logger = None
+        rerun_dir = (config.get("rerun") or {}).get("dir")
+        if rerun_dir:
+            sim, logger = _with_rerun(sim, agent, Path(rerun_dir) / f"{ep.episode_id}.rrd")
+        try:
+            result = run_episode(
+                sim,
+                ep,
+                agent,
+                success_distance_m=float(
+                    task.get("success_distance_m", ep.settings.success_distance_m)
+                ),
+                max_steps=int(task.get("max_steps", ep.settings.max_steps)),
+            )
+        finally:
+            if logger is not None:
+                logger.close()
+        rec = result.to_record()
+        metrics = {k: _finite_or_none(v) for k, v in rec.pop("metrics").items()}
+        metrics["geodesic_distance_m"] = _finite_or_none(rec.pop("geodesic_distance_m", None))
+        rec.pop("difficulty", None)
+        return {
+            "metrics": metrics,
+            "failure": rec.pop("failure"),
+            "geometry_calls": rec.pop("geometry_calls"),
+            "steps": rec.pop("steps"),
+            "extra": {k: _finite_or_none(v) for k, v in rec.items()},
+        }
+
+
+def _with_rerun(sim: Any, agent: Any, path: Path) -> tuple[Any, Any]:
+    from anyimagenav.agent import action_to_str
+    from anyimagenav.viz.frames import agent_bev_layers, state_lines
+    from anyimagenav.viz.recorder import RecordingSimulator
+    from anyimagenav.viz.rerun_log import RerunLogger
+
+    logger = RerunLogger(path)
+    state: dict[str, Any] = {"goal_logged": False}
+
+    def on_step(obs: Any, action: Any) -> None:
+        from anyimagenav.viz.bev import render_bev
+
+        goal = sim.goal_image()
+        if not state["goal_logged"]:
+            logger.log_goal(goal.rgb, goal.world_from_cam_gt)
+            state["goal_logged"] = True
+        layers = agent_bev_layers(
+            agent,
+            agent_world_from_cam=obs.world_from_cam,
+            goal_world_from_cam=goal.world_from_cam_gt,
+            path_xy=wrapped.trajectory_xy,
+        )
+        est = agent.estimate
+        logger.log_step(
+            obs.step,
+            obs,
+            state_text="  ".join(state_lines(agent, action_to_str(action), goal.world_from_cam_gt)),
+            bev_rgb=None if layers is None else render_bev(layers, size_px=320),
+            estimate_world_from_cam=None if est is None else est.world_from_cam,
+        )
+
+    wrapped = RecordingSimulator(sim, on_step)
+    return wrapped, logger
