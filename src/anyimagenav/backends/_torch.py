@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from anyimagenav.backends.base import GeometryView, MultiViewPrediction
+from anyimagenav.backends.base import FeatureMap, GeometryView, MultiViewPrediction
 from anyimagenav.errors import BackendError, ConfigError, ShapeError
 from anyimagenav.types import CameraIntrinsics
 
@@ -771,3 +771,72 @@ def check_common_options(
         raise ConfigError(f"max_pixels must be >= {multiple * multiple}, got {max_pixels}")
     if max_frames is not None and max_frames < 2:
         raise ConfigError(f"max_frames must be >= 2 (or None for no budget), got {max_frames}")
+
+
+class TorchFeatureAdapter:
+    """Shared ``extract`` of the neural feature adapters (internal).
+
+    The image is rescaled by one factor (``resolution`` = longer side, or kept),
+    cropped to whole patches at its right/bottom edge, normalised, and passed
+    to :meth:`_features`, which returns the ``(h, w, d)`` patch grid.
+    ``FeatureMap.stride_px`` is the patch size in *input* pixels.
+    """
+
+    name: str = "neural-features"
+    patch_size: int = 16
+    _mean: tuple[float, float, float] = IMAGENET_MEAN
+    _std: tuple[float, float, float] = IMAGENET_STD
+
+    def __init__(
+        self, torch: Any, model: Any, *, device: str, dtype: str, resolution: int | None
+    ) -> None:
+        self._torch = torch
+        self._device = resolve_device(torch, device)
+        self._dtype = resolve_dtype(torch, dtype)
+        self._resolution = resolution
+        if not isinstance(model, torch.nn.Module):
+            raise ConfigError(f"model must be a torch.nn.Module, got {type(model).__name__}")
+        self.model = model.to(self._device).eval()
+
+    def extract(self, rgb: NDArray[np.uint8]) -> FeatureMap:
+        """Dense features of an (H, W, 3) uint8 image.
+
+        Raises:
+            ShapeError: Not an (H, W, 3) uint8 array, or too small for one patch.
+            BackendError: The model returned NaN/inf or an unexpected grid.
+        """
+        torch = self._torch
+        img = check_rgb("rgb", rgb)
+        h0, w0 = img.shape[:2]
+        p = self.patch_size
+        _, w, h = fit_patch_grid(w0, h0, patch=p, long_side=self._resolution)
+        gw, gh = w // p, h // p
+        x = images_to_tensor(
+            torch, [img], (w, h), mean=self._mean, std=self._std, crop_wh=(gw * p, gh * p)
+        )
+        autocast = torch.autocast(
+            device_type=self._device.type, dtype=self._dtype, enabled=self._dtype != torch.float32
+        )
+        with torch.inference_mode(), autocast:
+            feats = self._features(x.to(self._device), gh, gw)
+        arr = np.ascontiguousarray(feats.detach().float().cpu().numpy(), dtype=np.float32)
+        if arr.ndim != 3 or arr.shape[:2] != (gh, gw):
+            raise BackendError(
+                f"model returned a feature grid of shape {arr.shape}, expected ({gh}, {gw}, d)"
+            )
+        if not np.all(np.isfinite(arr)):
+            raise BackendError("model returned non-finite features (NaN or inf)")
+        return FeatureMap(features=arr, stride_px=p * w0 / w, image_size=(w0, h0))
+
+    def _features(self, x: Any, gh: int, gw: int) -> Any:
+        """(1, 3, gh * p, gw * p) normalised image -> (gh, gw, d) tensor."""
+        raise NotImplementedError
+
+
+def check_feature_options(*, dtype: str, resolution: int | None) -> None:
+    """Shared ``__post_init__`` checks of the feature adapter configs."""
+    check_dtype_name(dtype)
+    if resolution is not None and resolution < 1:
+        raise ConfigError(
+            f"resolution must be a positive longer-side length (or None), got {resolution}"
+        )
