@@ -5,6 +5,7 @@ Grid convention: ``row = floor((y - oy)/cell_m)``, ``col = floor((x - ox)/cell_m
 with ``origin_xy_m = (ox, oy)`` the corner of cell (0, 0); see :mod:`anyimagenav.mapping.grid`.
 """
 
+from anyimagenav.mapping.draw import draw_map
 from anyimagenav.mapping.frontiers import (
     Frontier,
     FrontierConfig,
@@ -50,6 +51,7 @@ __all__ = [
     "column_max_depth",
     "cone_mask",
     "dense_relevance",
+    "draw_map",
     "embed",
     "extract_frontiers",
     "frontier_cells",
