@@ -50,7 +50,7 @@ def test_frontiers_path_agent_and_labels() -> None:
         path_xy=[[0.5, 0.5], [2.0, 1.1]],
         agent_xy=[0.5, 0.5],
         agent_yaw_rad=0.0,
-        target_xy=[2.5, 1.5],
+        target_xy=[2.5, 0.5],
         scale=3,
     )
     magenta = (img == [230, 0, 230]).all(axis=2)
