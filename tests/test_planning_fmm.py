@@ -254,3 +254,18 @@ def test_bad_inputs_name_the_argument() -> None:
         SafeFMMPlannerConfig(agent_radius_m=0.6, safe_radius_m=0.5)
     with pytest.raises(ConfigError):
         planner.plan(obst, spec, [1.0, 1.0], 0.0, [1.5, 1.0], grid_kind="walls")  # type: ignore[arg-type]
+
+
+def test_distance_from_region_crop_matches_full_field_inside() -> None:
+    obst, spec = empty(8.0, 8.0)
+    fill_box(obst, spec, 3.0, 3.2, 0.0, 6.0)
+    region = np.zeros(spec.shape, dtype=bool)
+    region[20:100, 20:100] = True
+    planner = SafeFMMPlanner()
+    full = planner.distance_from(obst, spec, [2.0, 2.0])
+    crop = planner.distance_from(obst, spec, [2.0, 2.0], region=region, region_margin_m=1.0)
+    inside = region & np.isfinite(full)
+    np.testing.assert_allclose(crop[inside], full[inside], rtol=1e-9)
+    assert np.isinf(crop[150:, 150:]).all()
+    with pytest.raises(ShapeError, match="region"):
+        planner.distance_from(obst, spec, [2.0, 2.0], region=region[:-1])

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from anyimagenav.errors import ConfigError
+from anyimagenav.errors import ConfigError, ShapeError
 from anyimagenav.mapping.grid import GridSpec
 from anyimagenav.planning.fmm import (
     GridKind,
@@ -167,6 +167,8 @@ class SafeFMMPlanner:
         *,
         grid_kind: GridKind = "obstacles",
         max_distance_m: float | None = None,
+        region: NDArray[np.bool_] | None = None,
+        region_margin_m: float = 1.0,
     ) -> NDArray[np.float64]:
         """Geodesic distance (metres) from ``xy`` to every cell through non-excluded cells.
 
@@ -180,19 +182,48 @@ class SafeFMMPlanner:
             xy: (2,) world (x, y) of the source (the agent).
             grid_kind: What ``grid`` holds.
             max_distance_m: Stop marching beyond this (cells farther are ``inf``).
+            region: (rows, cols) bool; if given, march only inside the bounding box
+                of ``region`` and the source grown by ``region_margin_m`` (cells
+                outside are ``inf``). Pass the explored area: frontier waypoints lie
+                in it, and the box is much smaller than the map early on.
+            region_margin_m: Margin around ``region``'s bounding box.
 
         Returns:
-            (rows, cols) float64 metres, ``inf`` where unreachable.
+            (rows, cols) float64 metres, ``inf`` where unreachable (or outside the box).
         """
         obstacles, _start, _, start_rc, _ = _check_inputs(grid, spec, xy, 0.0, xy, grid_kind)
         cfg = self.config
-        safe = (
-            self._clearance(obstacles, spec.cell_m, grid_kind) >= cfg.agent_radius_m
-        ) & ~obstacles
-        _paint_disk(safe, start_rc, cfg.agent_radius_m / spec.cell_m, value=True, keep=~obstacles)
-        src = np.zeros(spec.shape, dtype=bool)
-        src[start_rc[0], start_rc[1]] = True
-        return geodesic_distance_field(safe, src, spec.cell_m, max_distance=max_distance_m)
+        r0, r1, c0, c1 = 0, spec.rows, 0, spec.cols
+        if region is not None:
+            if not isinstance(region, np.ndarray) or region.shape != spec.shape:
+                raise ShapeError(
+                    "region",
+                    f"a bool array of shape {spec.shape}",
+                    getattr(region, "shape", region),
+                )
+            if not (math.isfinite(region_margin_m) and region_margin_m >= 0):
+                raise ConfigError(f"region_margin_m must be finite and >= 0, got {region_margin_m}")
+            rows = np.flatnonzero(region.any(axis=1))
+            cols = np.flatnonzero(region.any(axis=0))
+            pad = math.ceil((region_margin_m + cfg.agent_radius_m) / spec.cell_m) + 1
+            lo_r = min(int(start_rc[0]), int(rows[0]) if rows.size else int(start_rc[0]))
+            hi_r = max(int(start_rc[0]), int(rows[-1]) if rows.size else int(start_rc[0]))
+            lo_c = min(int(start_rc[1]), int(cols[0]) if cols.size else int(start_rc[1]))
+            hi_c = max(int(start_rc[1]), int(cols[-1]) if cols.size else int(start_rc[1]))
+            r0, r1 = max(0, lo_r - pad), min(spec.rows, hi_r + pad + 1)
+            c0, c1 = max(0, lo_c - pad), min(spec.cols, hi_c + pad + 1)
+        obst = obstacles[r0:r1, c0:c1]
+        s_rc = start_rc - np.array([r0, c0])
+        safe = (self._clearance(obst, spec.cell_m, grid_kind) >= cfg.agent_radius_m) & ~obst
+        _paint_disk(safe, s_rc, cfg.agent_radius_m / spec.cell_m, value=True, keep=~obst)
+        src = np.zeros(obst.shape, dtype=bool)
+        src[s_rc[0], s_rc[1]] = True
+        sub = geodesic_distance_field(safe, src, spec.cell_m, max_distance=max_distance_m)
+        if (r0, r1, c0, c1) == (0, spec.rows, 0, spec.cols):
+            return sub
+        out = np.full(spec.shape, np.inf)
+        out[r0:r1, c0:c1] = sub
+        return out
 
     def plan(
         self,
