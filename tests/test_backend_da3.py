@@ -176,3 +176,14 @@ def test_config_errors():
         DepthAnything3Geometry(torch.nn.Linear(2, 2))
     with pytest.raises(ConfigError):
         DepthAnything3Config(resolution=100)
+
+
+def test_bfloat16_autocast_gives_rigid_finite_poses(net):
+    pred = DepthAnything3Geometry(net, resolution=None, dtype="bfloat16").infer(
+        random_views(2, seed=9)
+    )
+    rot = pred.world_from_cam[:, :3, :3]
+    np.testing.assert_allclose(
+        np.einsum("nji,njk->nik", rot, rot), np.tile(np.eye(3), (2, 1, 1)), atol=1e-9
+    )
+    assert np.all(np.isfinite(pred.depth)) and pred.extras["rotation_repair"] >= 0.0

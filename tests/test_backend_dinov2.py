@@ -121,3 +121,8 @@ def test_missing_transformers_names_the_extra(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "transformers", None)
     with pytest.raises(MissingDependencyError, match=r"anyimagenav\[dinov2\]"):
         DINOv2Features(weights_path=tmp_path)
+
+
+def test_bfloat16_autocast_returns_float32():
+    fm = DINOv2Features(tiny_dinov2(), resolution=None, dtype="bfloat16").extract(texture(28, 42))
+    assert fm.features.dtype == np.float32 and fm.grid_shape == (2, 3)
