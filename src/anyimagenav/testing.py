@@ -297,38 +297,41 @@ class SyntheticRoom:
             raise ConfigError(f"camera at {eye.tolist()} is outside the room {self.size_m}")
         h, w = intrinsics.height, intrinsics.width
         j, i = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-        rays_cam = np.stack(
-            [
-                (j - intrinsics.cx) / intrinsics.fx,
-                (i - intrinsics.cy) / intrinsics.fy,
-                np.ones_like(j),
-            ],
-            axis=-1,
-        ).reshape(-1, 3)
+        xr = ((j - intrinsics.cx) / intrinsics.fx).ravel()
+        yr = ((i - intrinsics.cy) / intrinsics.fy).ravel()
+        rot = pose[:3, :3]
         # Rays with z = 1 in the camera frame: the ray parameter t IS the z-depth.
-        d = rays_cam @ pose[:3, :3].T
+        # Kept as three (N,) columns: numpy reduces over a length-3 axis slowly.
+        d = [rot[a, 0] * xr + rot[a, 1] * yr + rot[a, 2] for a in range(3)]
         with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / d
+            inv = [1.0 / da for da in d]
             # Inside the room: the exit wall along each axis.
-            t_axes = np.where(d > 0, (size - eye) * inv, -eye * inv)
-            t_axes = np.where(np.abs(d) < 1e-12, np.inf, t_axes)
-        axis = np.argmin(t_axes, axis=1)
-        t = t_axes[np.arange(t_axes.shape[0]), axis]
-        face_ids = axis * 2 + (d[np.arange(d.shape[0]), axis] > 0)
+            t_axes = [
+                np.where(
+                    np.abs(da) < 1e-12, np.inf, np.where(da > 0, size[a] - eye[a], -eye[a]) * ia
+                )
+                for a, (da, ia) in enumerate(zip(d, inv))
+            ]
+        t, axis = _arg_extreme3(t_axes, np.less)
+        positive = np.where(axis == 0, d[0] > 0, np.where(axis == 1, d[1] > 0, d[2] > 0))
+        face_ids = axis * 2 + positive
         hit_block = np.full(t.shape, -1)
         for b, block in enumerate(self.blocks):
-            lo, hi = np.asarray(block.lo), np.asarray(block.hi)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t1, t2 = (lo - eye) * inv, (hi - eye) * inv
-            tmin, tmax = np.minimum(t1, t2), np.maximum(t1, t2)
-            tmin = np.where(np.isnan(tmin), -np.inf, tmin)
-            tmax = np.where(np.isnan(tmax), np.inf, tmax)
-            t_near, t_far = tmin.max(axis=1), tmax.min(axis=1)
+            tmins, tmaxs = [], []
+            for a in range(3):
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    t1 = (block.lo[a] - eye[a]) * inv[a]
+                    t2 = (block.hi[a] - eye[a]) * inv[a]
+                tmins.append(np.nan_to_num(np.minimum(t1, t2), nan=-np.inf))
+                tmaxs.append(np.nan_to_num(np.maximum(t1, t2), nan=np.inf))
+            t_near, near_axis = _arg_extreme3(tmins, np.greater)
+            t_far = np.minimum(np.minimum(tmaxs[0], tmaxs[1]), tmaxs[2])
             hit = (t_near <= t_far) & (t_near > 1e-9) & (t_near < t)
             t = np.where(hit, t_near, t)
             hit_block = np.where(hit, b, hit_block)
-            axis = np.where(hit, np.argmax(tmin, axis=1), axis)
-        points = eye + t[:, None] * d
+            axis = np.where(hit, near_axis, axis)
+        d_arr = np.stack(d, axis=1)
+        points = eye + t[:, None] * d_arr
         colour = np.zeros((t.shape[0], 3))
         room_hit = hit_block < 0
         for f, face in enumerate(_FACES):
@@ -355,6 +358,18 @@ class SyntheticRoom:
         return _bilinear_lookup(texture, s, tt)
 
 
+def _arg_extreme3(
+    values: list[NDArray[np.float64]], better: np.ufunc
+) -> tuple[NDArray[np.float64], NDArray[np.intp]]:
+    """Element-wise best of three arrays and which one it was (first wins ties)."""
+    best, arg = values[0], np.zeros(values[0].shape, np.intp)
+    for k in (1, 2):
+        take = better(values[k], best)
+        best = np.where(take, values[k], best)
+        arg = np.where(take, k, arg)
+    return best, arg
+
+
 def _sample_block(
     block: Block, points: NDArray[np.float64], axis: NDArray[np.intp]
 ) -> NDArray[np.float64]:
@@ -375,10 +390,12 @@ def _bilinear_lookup(
     y = np.clip(t * th - 0.5, 0, th - 1.001)
     x0, y0 = x.astype(np.intp), y.astype(np.intp)
     fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    tex = texture.astype(np.float64)
-    top = tex[y0, x0] * (1 - fx) + tex[y0, x0 + 1] * fx
-    bottom = tex[y0 + 1, x0] * (1 - fx) + tex[y0 + 1, x0 + 1] * fx
-    out: NDArray[np.float64] = top * (1 - fy) + bottom * fy
+    flat = texture.reshape(-1, texture.shape[2])
+    i00 = y0 * tw + x0
+    # Gather the four neighbours first, convert only what was gathered.
+    c00, c01 = flat[i00].astype(np.float64), flat[i00 + 1].astype(np.float64)
+    c10, c11 = flat[i00 + tw].astype(np.float64), flat[i00 + tw + 1].astype(np.float64)
+    out: NDArray[np.float64] = (c00 + (c01 - c00) * fx) * (1 - fy) + (c10 + (c11 - c10) * fx) * fy
     return out
 
 

@@ -1,0 +1,370 @@
+"""Weight-free geometry backend: accuracy, confidence, self-checks, FOV search, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from anyimagenav.backends.base import GeometryBackend, GeometryView
+from anyimagenav.backends.geometry import _pnp
+from anyimagenav.backends.geometry.weightfree import (
+    WeightFreeGeometry,
+    WeightFreeGeometryConfig,
+)
+from anyimagenav.errors import BackendError, ConfigError, ShapeError
+from anyimagenav.geometry import look_at
+from anyimagenav.localization.verifier import s_conf_from_scores
+from anyimagenav.testing import (
+    GeometryCase,
+    SyntheticRoom,
+    check_geometry_backend,
+    make_geometry_case,
+    pose_error,
+    procedural_texture,
+    yaw_error_deg,
+)
+from anyimagenav.types import CameraIntrinsics
+
+SIZE = (256, 256)
+TAU = 0.1  # the paper's default acceptance threshold on S_conf (Eq. 8)
+
+
+@pytest.fixture(scope="module")
+def room() -> SyntheticRoom:
+    return SyntheticRoom.generate(100)
+
+
+@pytest.fixture(scope="module")
+def other_room() -> SyntheticRoom:
+    return SyntheticRoom.generate(200)
+
+
+@pytest.fixture(scope="module")
+def backend() -> WeightFreeGeometry:
+    return WeightFreeGeometry()
+
+
+def _cases(room: SyntheticRoom, n: int, **kw: object) -> list[GeometryCase]:
+    return [
+        make_geometry_case(seed, n_keyframes=4, image_size=SIZE, room=room, **kw)  # type: ignore[arg-type]
+        for seed in range(n)
+    ]
+
+
+def _s_conf(backend: WeightFreeGeometry, case: GeometryCase) -> tuple[float, bool]:
+    pred = backend.infer(list(case.views))
+    s = s_conf_from_scores(pred.attention_scores, pred.feature_scores, goal_index=-1)
+    return s, bool(pred.pose_valid[-1])
+
+
+def test_recovers_goal_pose_in_synthetic_room(
+    room: SyntheticRoom, backend: WeightFreeGeometry
+) -> None:
+    """Keyframes 0.5-2 m from the goal and up to 45 deg apart: median <= 5 cm and <= 1 deg."""
+    pos, rot, yaw = [], [], []
+    for case in _cases(room, 10):
+        truth = case.world_from_cam
+        goal = truth[-1]
+        for k in truth[:-1]:  # the generator's promise, checked
+            assert 0.45 <= np.linalg.norm(k[:3, 3] - goal[:3, 3]) <= 2.2
+            assert pose_error(k, goal)[1] <= 45.0 + 1e-6
+        pred = backend.infer(list(case.views))
+        assert pred.frame == "world"
+        np.testing.assert_array_equal(pred.world_from_cam[:-1], truth[:-1])  # passed through
+        if pred.pose_valid[-1]:
+            p, r = pose_error(pred.world_from_cam[-1], goal)
+            pos.append(p)
+            rot.append(r)
+            yaw.append(yaw_error_deg(pred.world_from_cam[-1], goal))
+    assert len(pos) >= 9, f"only {len(pos)} of 10 goals registered"
+    assert float(np.median(pos)) <= 0.05
+    assert float(np.median(rot)) <= 1.0
+    assert float(np.median(yaw)) <= 1.0
+    assert max(pos) <= 0.15
+
+
+def test_confidence_separates_correct_goals_from_another_room(
+    room: SyntheticRoom, other_room: SyntheticRoom, backend: WeightFreeGeometry
+) -> None:
+    same = [_s_conf(backend, c) for c in _cases(room, 8)]
+    other = [_s_conf(backend, c) for c in _cases(room, 8, goal_room=other_room)]
+    # Photos of another room: never posed, S_conf exactly 0 (the minimum of both lists).
+    assert all(not valid for _, valid in other)
+    assert all(s == 0.0 for s, _ in other)
+    # Correct registrations are accepted at the paper's tau.
+    accepted = [s for s, valid in same if valid]
+    assert len(accepted) >= 7
+    assert min(accepted) > TAU
+    assert min(s for s, _ in same if _) > max(s for s, _ in other)
+
+
+def test_scores_follow_the_documented_layout(
+    room: SyntheticRoom, backend: WeightFreeGeometry
+) -> None:
+    case = make_geometry_case(3, n_keyframes=4, image_size=SIZE, room=room)
+    pred = backend.infer(list(case.views))
+    assert pred.pose_valid is not None and pred.pose_valid.all()
+    att, feat = pred.attention_scores, pred.feature_scores
+    assert att is not None and feat is not None
+    x = pred.extras
+    inl = np.asarray(x["inliers_per_view"])
+    assert inl[-1] == 0 and inl.sum() == x["inliers"] >= 12
+    np.testing.assert_allclose(att[:-1], inl[:-1] / inl.sum())  # inlier shares
+    assert att[:-1].sum() == pytest.approx(1.0)
+    assert att[-1] == pytest.approx(x["confidence"])
+    assert 0.0 < att[-1] <= 1.0
+    assert np.all((feat >= 0) & (feat <= 1))
+    assert feat[-1] == pytest.approx(min(1.0, x["photometric_ncc"]))  # type: ignore[type-var]
+    assert x["goal_index"] == 4 and x["failure"] is None
+    assert x["pnp_method"] in ("SOLVEPNP_SQPNP", "SOLVEPNP_EPNP", "SOLVEPNP_ITERATIVE")
+    assert x["hfov_deg"] == pytest.approx(90.0) and x["hfov_estimated"] is False
+    assert float(x["reproj_error_px"]) < 1.5  # type: ignore[arg-type]
+    assert set(x["timing_ms"]) >= {"features", "matching", "pnp", "photometric", "total"}  # type: ignore[arg-type]
+    no_photo = WeightFreeGeometry(photometric_check=False).infer(list(case.views))
+    assert no_photo.feature_scores is None and no_photo.pose_valid[-1]  # type: ignore[index]
+
+
+@pytest.mark.parametrize("goal_hfov", [60.0, 105.0])
+def test_field_of_view_search_recovers_unknown_goal_intrinsics(
+    room: SyntheticRoom, backend: WeightFreeGeometry, goal_hfov: float
+) -> None:
+    errors = []
+    for seed in (1, 2, 5):
+        case = make_geometry_case(
+            seed,
+            n_keyframes=4,
+            image_size=SIZE,
+            room=room,
+            goal_hfov_deg=goal_hfov,
+            goal_intrinsics_known=False,
+        )
+        assert case.views[-1].intrinsics is None
+        pred = backend.infer(list(case.views))
+        assert pred.pose_valid[-1]  # type: ignore[index]
+        assert pred.extras["hfov_estimated"] is True
+        assert pred.intrinsics[-1].hfov_deg == pytest.approx(goal_hfov, abs=2.0)
+        assert set(pred.extras["hfov_search"]) == set(WeightFreeGeometryConfig().hfov_grid_deg)  # type: ignore[arg-type]
+        errors.append(pose_error(pred.world_from_cam[-1], case.world_from_cam[-1]))
+    assert float(np.median([e[0] for e in errors])) <= 0.05
+    assert float(np.median([e[1] for e in errors])) <= 1.0
+
+
+def _repeated_poster_case() -> tuple[list[GeometryView], np.ndarray]:
+    """The same poster on two walls; keyframes only see the copy (a confident wrong pose)."""
+    base = SyntheticRoom.generate(3, n_blocks=0)
+    textures = dict(base.textures)
+    poster = procedural_texture(110, 154, np.random.default_rng(5), shapes=60)
+    sx, sy, sz = base.size_m
+    texels = textures["y1"].shape[1] / sx
+
+    def paste(face: str, x_m: float, flip: bool) -> None:
+        tex = textures[face].copy()
+        r0, c0 = int((sz - 0.7 - 1.0) * texels), int(x_m * texels)
+        # Walls y0 and y1 are seen from opposite sides: mirror the copy so it reads the same.
+        tex[r0 : r0 + 110, c0 : c0 + 154] = poster[:, ::-1] if flip else poster
+        textures[face] = tex
+
+    paste("y1", 0.8, flip=False)
+    paste("y0", 3.0, flip=True)
+    room = SyntheticRoom(base.size_m, textures, ())
+    k = CameraIntrinsics.from_hfov(*SIZE, 90.0)
+    goal_pose = look_at([1.5, sy - 1.4, 1.2], [1.5, sy, 1.2])
+    views = []
+    for dx, dist in [(-0.3, 1.2), (0.2, 1.5), (0.4, 1.0), (0.0, 1.8)]:
+        pose = look_at([3.7 + dx, dist, 1.2 + 0.1 * dx], [3.7, 0.0, 1.2])
+        rgb, depth = room.render(pose, k)
+        views.append(GeometryView(rgb=rgb, depth_m=depth, intrinsics=k, world_from_cam=pose))
+    goal_rgb, _ = room.render(goal_pose, k)
+    views.append(GeometryView(rgb=goal_rgb, intrinsics=k))
+    return views, goal_pose
+
+
+def test_photometric_check_rejects_a_repeated_object() -> None:
+    views, goal_pose = _repeated_poster_case()
+    unchecked = WeightFreeGeometry(photometric_check=False).infer(views)
+    # Without the check the copy gives a confident pose metres and ~180 deg away.
+    assert unchecked.pose_valid[-1]  # type: ignore[index]
+    assert int(unchecked.extras["inliers"]) > 50  # type: ignore[call-overload]
+    pos, rot = pose_error(unchecked.world_from_cam[-1], goal_pose)
+    assert pos > 1.0 and rot > 90.0
+    checked = WeightFreeGeometry().infer(views)
+    assert not checked.pose_valid[-1]  # type: ignore[index]
+    assert "photometric check" in str(checked.extras["failure"])
+    assert float(checked.extras["photometric_ncc"]) < 0.35  # type: ignore[arg-type]
+    np.testing.assert_array_equal(checked.world_from_cam[-1], np.eye(4))
+    assert s_conf_from_scores(checked.attention_scores, checked.feature_scores) == 0.0
+
+
+def test_texture_poor_room_gives_no_confident_wrong_pose() -> None:
+    room = SyntheticRoom.generate(11, contrast=0.3)
+    backend = WeightFreeGeometry()
+    for seed in range(6):
+        case = make_geometry_case(seed, n_keyframes=4, image_size=SIZE, room=room)
+        pred = backend.infer(list(case.views))
+        if pred.pose_valid[-1]:  # type: ignore[index]
+            pos, rot = pose_error(pred.world_from_cam[-1], case.world_from_cam[-1])
+            assert pos < 0.15 and rot < 3.0, (seed, pos, rot)
+
+
+def test_deterministic_with_and_without_cache(room: SyntheticRoom) -> None:
+    case = make_geometry_case(4, n_keyframes=3, image_size=(192, 160), room=room)
+    a = WeightFreeGeometry().infer(list(case.views))
+    b = WeightFreeGeometry(feature_cache_size=0).infer(list(case.views))
+    cached = WeightFreeGeometry()
+    cached.infer(list(case.views))
+    c = cached.infer(list(case.views))  # every image now from the cache
+    for other in (b, c):
+        np.testing.assert_array_equal(a.world_from_cam, other.world_from_cam)
+        np.testing.assert_array_equal(a.attention_scores, other.attention_scores)  # type: ignore[arg-type]
+        np.testing.assert_array_equal(a.feature_scores, other.feature_scores)  # type: ignore[arg-type]
+
+
+def test_frame_budget_keeps_first_and_last_keyframes(room: SyntheticRoom) -> None:
+    case = make_geometry_case(6, n_keyframes=5, image_size=(160, 128), room=room)
+    pred = WeightFreeGeometry(max_keyframes=3).infer(list(case.views))
+    assert pred.extras["keyframes_used"] == [0, 2, 4]
+    inl = np.asarray(pred.extras["inliers_per_view"])
+    assert inl[1] == 0 and inl[3] == 0  # skipped keyframes contribute nothing
+    assert pred.attention_scores is not None and pred.attention_scores[1] == 0.0
+
+
+def test_goal_anywhere_and_several_queries(
+    room: SyntheticRoom, backend: WeightFreeGeometry
+) -> None:
+    case = make_geometry_case(2, n_keyframes=3, image_size=SIZE, room=room)
+    kf, goal = list(case.views[:-1]), case.views[-1]
+    pred = backend.infer([goal, *kf])  # goal first: found by its missing pose
+    assert pred.extras["goal_index"] == 0
+    assert pose_error(pred.world_from_cam[0], case.world_from_cam[-1])[0] < 0.05
+    two = backend.infer([*kf, goal, goal])
+    assert two.extras["goal_index"] == 4 and set(two.extras["queries"]) == {3, 4}  # type: ignore[arg-type]
+    assert two.pose_valid is not None and two.pose_valid.all()
+
+
+def test_keyframes_only_is_a_normal_case(room: SyntheticRoom, backend: WeightFreeGeometry) -> None:
+    case = make_geometry_case(2, n_keyframes=2, image_size=(128, 96), room=room)
+    pred = backend.infer(list(case.views[:-1]))
+    np.testing.assert_array_equal(pred.world_from_cam, case.world_from_cam[:-1])
+    assert pred.extras["goal_index"] is None
+    np.testing.assert_array_equal(pred.attention_scores, [0.0, 0.0])  # type: ignore[arg-type]
+
+
+def test_textureless_goal_is_rejected_with_a_reason(
+    room: SyntheticRoom, backend: WeightFreeGeometry
+) -> None:
+    case = make_geometry_case(0, n_keyframes=2, image_size=(128, 96), room=room)
+    blank = GeometryView(rgb=np.full((96, 128, 3), 127, np.uint8))
+    pred = backend.infer([*case.views[:-1], blank])
+    assert not pred.pose_valid[-1]  # type: ignore[index]
+    assert "fewer than min_inliers" in str(pred.extras["failure"])
+    assert pred.intrinsics[-1].hfov_deg == pytest.approx(90.0)  # the fallback
+
+
+def test_bad_input(room: SyntheticRoom, backend: WeightFreeGeometry) -> None:
+    case = make_geometry_case(0, n_keyframes=1, image_size=(96, 96), room=room)
+    kf, goal = case.views
+    with pytest.raises(BackendError, match="empty"):
+        backend.infer([])
+    with pytest.raises(ShapeError, match=r"views\[1\]"):
+        backend.infer([kf, goal.rgb])  # type: ignore[list-item]
+    with pytest.raises(BackendError, match="at least one keyframe"):
+        backend.infer([goal])
+    rgb_only_posed = GeometryView(rgb=kf.rgb, world_from_cam=kf.world_from_cam)
+    with pytest.raises(BackendError, match="no intrinsics"):
+        backend.infer([rgb_only_posed, goal])
+    no_depth = GeometryView(rgb=kf.rgb, intrinsics=kf.intrinsics, world_from_cam=kf.world_from_cam)
+    with pytest.raises(BackendError, match="at least one keyframe"):
+        backend.infer([no_depth, goal])
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"ratio": 0.0},
+        {"ratio": 1.5},
+        {"min_inliers": 3},
+        {"ransac_reproj_px": 0.0},
+        {"ransac_confidence": 1.0},
+        {"depth_range_m": (1.0, 0.5)},
+        {"min_ncc": 0.9, "good_ncc": 0.8},
+        {"min_coverage": 1.0},
+        {"hfov_grid_deg": ()},
+        {"hfov_grid_deg": (5.0, 90.0)},
+        {"max_keyframes": 0},
+        {"feature_cache_size": -1},
+        {"photometric_width": 8},
+    ],
+)
+def test_config_validation(options: dict[str, object]) -> None:
+    with pytest.raises(ConfigError):
+        WeightFreeGeometryConfig(**options)  # type: ignore[arg-type]
+
+
+def test_unknown_option_is_config_error() -> None:
+    with pytest.raises(ConfigError, match="unknown option"):
+        WeightFreeGeometry(inlier_gate=3)
+
+
+class _SqpnpAlwaysFails:
+    """cv2 stand-in whose SQPnP raises like OpenCV's occasional assertion."""
+
+    def __init__(self, cv2: object) -> None:
+        self._cv2 = cv2
+        self.calls: list[int] = []
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._cv2, name)
+
+    def solvePnPRansac(self, *args: object, flags: int, **kw: object) -> object:
+        self.calls.append(flags)
+        if flags == self._cv2.SOLVEPNP_SQPNP:  # type: ignore[attr-defined]
+            raise self._cv2.error("(-215:Assertion failed) in SQPnP")  # type: ignore[attr-defined]
+        return self._cv2.solvePnPRansac(*args, flags=flags, **kw)  # type: ignore[attr-defined]
+
+
+def test_sqpnp_assertion_falls_back_to_epnp() -> None:
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(0)
+    obj = rng.uniform(-1, 1, (60, 3)) + [0.0, 0.0, 4.0]
+    k = CameraIntrinsics.from_hfov(256, 256, 90.0).K
+    img = obj[:, :2] / obj[:, 2:] * k[0, 0] + k[0, 2]
+    fake = _SqpnpAlwaysFails(cv2)
+    sol = _pnp.solve_pnp_ransac(fake, obj, img, k, reproj_px=2.0, iterations=200, confidence=0.99)
+    assert sol is not None and sol.method == "SOLVEPNP_EPNP"
+    assert fake.calls[:2] == [cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP]
+    assert sol.n_inliers == 60
+    np.testing.assert_allclose(sol.cam_from_world, np.eye(4), atol=1e-6)
+    assert (
+        _pnp.solve_pnp_ransac(
+            fake, obj[:5], img[:5], k, reproj_px=2.0, iterations=10, confidence=0.9
+        )
+        is None
+    )
+
+
+def test_refine_pose_and_focal_recovers_the_focal_length() -> None:
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(1)
+    obj = rng.uniform(-1.5, 1.5, (80, 3)) + [0.0, 0.0, 3.0]
+    f_true = (256 / 2) / math.tan(math.radians(70.0) / 2)
+    img = obj[:, :2] / obj[:, 2:] * f_true + 128.0
+    k_guess = CameraIntrinsics.from_hfov(256, 256, 80.0).K
+    sol = _pnp.solve_pnp_ransac(
+        cv2, obj, img, k_guess, reproj_px=6.0, iterations=300, confidence=0.99
+    )
+    assert sol is not None
+    refined, k = _pnp.refine_pose_and_focal(
+        cv2, obj, img, k_guess, sol, reproj_px=3.0, focal_bounds=(50.0, 500.0), rounds=3
+    )
+    assert k[0, 0] == pytest.approx(f_true, rel=1e-3)
+    assert refined.reproj_px < 0.05
+    np.testing.assert_allclose(refined.cam_from_world, np.eye(4), atol=1e-3)
+
+
+def test_protocol_and_conformance() -> None:
+    backend = WeightFreeGeometry()
+    assert isinstance(backend, GeometryBackend)
+    check_geometry_backend(backend, metric_world=True, pose_tolerance=(0.05, 1.0))
+    check_geometry_backend(backend, metric_world=True, seed=1)
