@@ -118,6 +118,10 @@ def _warm_worker(runner_path: str) -> None:
 class ProcessExecutor(_Closing):
     """A pool of ``workers`` spawned processes (``spawn``: safe with open3d and torch).
 
+    The pool starts with the first :meth:`run` and is kept for later runs (an
+    ablation runs many presets on the same workers, which keep their scenes
+    cached) until :meth:`close`.
+
     Args:
         workers: Number of worker processes (>= 1).
     """
@@ -128,6 +132,7 @@ class ProcessExecutor(_Closing):
         if workers < 1:
             raise ConfigError(f"workers must be >= 1, got {workers}")
         self.workers = int(workers)
+        self._pool: ProcessPoolExecutor | None = None
 
     def run(self, tasks: Sequence[EpisodeTask]) -> Iterator[dict[str, Any]]:
         """Yield records as workers finish them.
@@ -138,28 +143,41 @@ class ProcessExecutor(_Closing):
         """
         if not tasks:
             return
-        ctx = multiprocessing.get_context("spawn")
+        # Workers are spawned on demand while tasks are submitted: keep the one-thread
+        # environment in place for the whole run.
         with worker_environment(WORKER_ENV):
-            pool = ProcessPoolExecutor(
-                max_workers=min(self.workers, len(tasks)),
-                mp_context=ctx,
-                initializer=_warm_worker,
-                initargs=(tasks[0].runner,),
-            )
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(
+                    max_workers=self.workers,
+                    mp_context=multiprocessing.get_context("spawn"),
+                    initializer=_warm_worker,
+                    initargs=(tasks[0].runner,),
+                )
+            pool = self._pool
+            finished = False
             try:
                 pending: set[Future[dict[str, Any]]] = {pool.submit(execute_task, t) for t in tasks}
                 while pending:
                     done, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in done:
                         try:
-                            yield fut.result()
+                            record = fut.result()
                         except BrokenProcessPool as exc:
                             raise EvalError(
                                 "a worker process died unexpectedly; finished results are "
                                 "saved, rerun with --resume"
                             ) from exc
+                        yield record
+                finished = True
             finally:
-                pool.shutdown(wait=True, cancel_futures=True)
+                if not finished:  # interrupted, or a worker died: drop the pool
+                    self.close()
+
+    def close(self) -> None:
+        """Shut the worker processes down (idempotent)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
 
 
 class _RayWorker:
@@ -218,6 +236,7 @@ class RayExecutor(_Closing):
         self.address = address or os.environ.get("RAY_ADDRESS") or None
         self._started = False
         self._saved_env: dict[str, str | None] = {}
+        self._actors: list[Any] = []
         if self._ray.is_initialized():
             return
         if self.address:
@@ -245,7 +264,7 @@ class RayExecutor(_Closing):
         self._started = True
 
     def run(self, tasks: Sequence[EpisodeTask]) -> Iterator[dict[str, Any]]:
-        """Yield records as actors finish them.
+        """Yield records as actors finish them (actors are kept for later runs).
 
         Raises:
             EvalError: If an actor dies (its node was lost); records already yielded
@@ -256,27 +275,35 @@ class RayExecutor(_Closing):
         ray = self._ray
         from ray.util import ActorPool  # ray is present: checked in __init__
 
-        actor_cls = ray.remote(num_cpus=1)(_RayWorker)
-        opts: dict[str, Any] = {"runtime_env": {"env_vars": dict(WORKER_ENV)}}
-        actors = [
-            actor_cls.options(**opts).remote(tasks[0].runner)
-            for _ in range(min(self.workers, len(tasks)))
-        ]
-        pool = ActorPool(actors)
+        if not self._actors:
+            actor_cls = ray.remote(num_cpus=1)(_RayWorker)
+            opts: dict[str, Any] = {"runtime_env": {"env_vars": dict(WORKER_ENV)}}
+            self._actors = [
+                actor_cls.options(**opts).remote(tasks[0].runner) for _ in range(self.workers)
+            ]
+        pool = ActorPool(list(self._actors))
+        finished = False
         try:
             yield from pool.map_unordered(lambda a, t: a.run.remote(t), list(tasks))
+            finished = True
         except ray.exceptions.RayActorError as exc:
             raise EvalError(
                 f"a Ray worker died ({exc.__class__.__name__}); finished results are saved, "
                 "rerun with --resume"
             ) from exc
         finally:
-            for actor in actors:
-                with contextlib.suppress(Exception):
-                    ray.kill(actor)
+            if not finished:
+                self._kill_actors()
+
+    def _kill_actors(self) -> None:
+        for actor in self._actors:
+            with contextlib.suppress(Exception):
+                self._ray.kill(actor)
+        self._actors = []
 
     def close(self) -> None:
-        """Shut down the cluster connection this executor opened (idempotent)."""
+        """Stop the actors and the cluster connection this executor opened (idempotent)."""
+        self._kill_actors()
         if self._started:
             self._ray.shutdown()
             self._started = False
