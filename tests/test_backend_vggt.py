@@ -361,3 +361,75 @@ def test_passes_the_conformance_check():
     fake = FakeVGGT(case.world_from_cam, case.intrinsics, [v.rgb for v in case.views], depths)
     backend = VGGTGeometry(fake, resolution=112)
     check_geometry_backend(backend, metric_world=False, case=case)
+
+
+# ------------------------------------------- pose / size plumbing (pure numpy) ---
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from anyimagenav.backends._torch import (  # noqa: E402
+    fit_to_multiple,
+    orthonormalize_poses,
+    plan_chunks,
+    reanchor_to_view0,
+    world_from_cam_from_extrinsics,
+)
+
+
+def random_poses(seed, n):
+    rng = np.random.default_rng(seed)
+    out = np.tile(np.eye(4), (n, 1, 1))
+    out[:, :3, :3] = Rotation.random(n, random_state=rng).as_matrix()
+    out[:, :3, 3] = rng.normal(scale=3.0, size=(n, 3))
+    return out
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 6))
+def test_extrinsics_inversion_and_reanchoring_properties(seed, n):
+    poses = random_poses(seed, n)
+    cam_from_world = np.linalg.inv(poses)[:, :3]  # (N, 3, 4), as VGGT / DA3 return them
+    np.testing.assert_allclose(world_from_cam_from_extrinsics(cam_from_world), poses, atol=1e-9)
+    # Re-anchoring removes any choice of model world frame.
+    other = random_poses(seed + 1, 1)[0]
+    np.testing.assert_allclose(
+        reanchor_to_view0(np.einsum("ij,njk->nik", other, poses)),
+        reanchor_to_view0(poses),
+        atol=1e-9,
+    )
+    np.testing.assert_allclose(reanchor_to_view0(poses)[0], np.eye(4))
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000))
+def test_orthonormalize_repairs_half_precision_rotations(seed):
+    poses = random_poses(seed, 3)
+    noisy = poses.copy()
+    noisy[:, :3, :3] += np.random.default_rng(seed).normal(scale=1e-3, size=(3, 3, 3))
+    fixed, change = orthonormalize_poses(noisy)
+    rot = fixed[:, :3, :3]
+    np.testing.assert_allclose(
+        np.einsum("nji,njk->nik", rot, rot), np.tile(np.eye(3), (3, 1, 1)), atol=1e-12
+    )
+    assert np.all(np.linalg.det(rot) > 0) and 0 < change < 1e-2
+    np.testing.assert_allclose(rot, poses[:, :3, :3], atol=5e-3)
+
+
+@given(st.integers(1, 40), st.integers(2, 12))
+def test_plan_chunks_covers_every_view_once_with_view0_first(n, budget):
+    chunks = plan_chunks(n, budget)
+    assert all(c[0] == 0 and len(c) <= budget for c in chunks)
+    others = sorted(v for c in chunks for v in c[1:])
+    assert others == list(range(1, n)) or (n == 1 and chunks == [[0]])
+    sizes = [len(c) for c in chunks]
+    assert max(sizes) - min(sizes) <= 1 or len(chunks) == 1
+
+
+def test_fit_to_multiple_hand_worked():
+    assert fit_to_multiple(640, 480, multiple=14, long_side=518, max_pixels=None) == (518, 392)
+    assert fit_to_multiple(56, 42, multiple=14, long_side=None, max_pixels=None) == (56, 42)
+    # Pi3's budget: sqrt(255000 / (640 * 480)) = 0.911 -> 583 x 437 -> 42 x 31 patches
+    # = 588 x 434 = 255192 px > 255000, and 42/31 is wider than 4:3, so 41 x 31 (as upstream).
+    w, h = fit_to_multiple(640, 480, multiple=14, long_side=None, max_pixels=255_000)
+    assert (w, h) == (574, 434) and w * h <= 255_000

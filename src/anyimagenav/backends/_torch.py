@@ -505,8 +505,13 @@ def plan_chunks(n_views: int, max_frames: int | None) -> list[list[int]]:
         )
     others = list(range(1, n_views))
     n_chunks = math.ceil(len(others) / (max_frames - 1))
-    size = math.ceil(len(others) / n_chunks)
-    return [[0, *others[i : i + size]] for i in range(0, len(others), size)]
+    base, extra = divmod(len(others), n_chunks)
+    chunks, start = [], 0
+    for c in range(n_chunks):
+        size = base + (1 if c < extra else 0)
+        chunks.append([0, *others[start : start + size]])
+        start += size
+    return chunks
 
 
 def merge_chunks(
