@@ -1,0 +1,47 @@
+"""The reference agent: every component composed into the paper's cascade.
+
+:class:`AnyImageNavAgent` has habitat-lab's ``reset()`` / ``act(observation)``
+shape; :class:`HabitatAgentAdapter` drops it into ``habitat.Benchmark``;
+:func:`run_episode` runs and scores it in any simulator.
+"""
+
+from anyimagenav.agent.agent import AnyImageNavAgent, GoalEstimate
+from anyimagenav.agent.config import (
+    ActionConfig,
+    AgentConfig,
+    ApproachConfig,
+    BackendsConfig,
+    CascadeConfig,
+    ExploreConfig,
+    StuckConfig,
+)
+from anyimagenav.agent.habitat import (
+    HabitatAdapterConfig,
+    HabitatAgentAdapter,
+    habitat_action,
+    pose_from_gps_compass,
+)
+from anyimagenav.agent.runner import EpisodeResult, failure_label, run_episode
+from anyimagenav.agent.trace import NavState, StepRecord, action_to_str
+
+__all__ = [
+    "ActionConfig",
+    "AgentConfig",
+    "AnyImageNavAgent",
+    "ApproachConfig",
+    "BackendsConfig",
+    "CascadeConfig",
+    "EpisodeResult",
+    "ExploreConfig",
+    "GoalEstimate",
+    "HabitatAdapterConfig",
+    "HabitatAgentAdapter",
+    "NavState",
+    "StepRecord",
+    "StuckConfig",
+    "action_to_str",
+    "failure_label",
+    "habitat_action",
+    "pose_from_gps_compass",
+    "run_episode",
+]
