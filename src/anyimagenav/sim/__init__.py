@@ -31,6 +31,7 @@ from anyimagenav.sim.episodes import (
 )
 from anyimagenav.sim.mesh_sim import MeshSimulator, RaycastRenderer, move_body
 from anyimagenav.sim.navigability import Navigability, detect_floor_z, navigability_for
+from anyimagenav.sim.scene_io import SUPPORTED_SUFFIXES, export_glb, load_scene
 from anyimagenav.sim.scenes import (
     MeshBuilder,
     ProceduralScene,
@@ -44,6 +45,7 @@ from anyimagenav.sim.scenes import (
 __all__ = [
     "DIFFICULTY_RANGES_M",
     "EPISODE_SCHEMA",
+    "SUPPORTED_SUFFIXES",
     "AgentBodyConfig",
     "AgentState",
     "DiscreteAction",
@@ -68,9 +70,11 @@ __all__ = [
     "camera_world_from_cam",
     "detect_floor_z",
     "difficulty_of",
+    "export_glb",
     "generate_episodes",
     "habitat_imagenav_goal_yaw",
     "load_episodes",
+    "load_scene",
     "move_body",
     "navigability_for",
     "read_habitat_episodes",

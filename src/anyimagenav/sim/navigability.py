@@ -4,8 +4,8 @@ A point is navigable for a body (:class:`~anyimagenav.sim.base.AgentBodyConfig`)
 when a downward ray from ``floor_z + max_climb_m`` finds floor within
 ``max_climb_m`` of ``floor_z`` *and* no geometry inside the body band
 ``[floor_z + max_climb_m, floor_z + height_m]`` comes closer than ``radius_m``
-horizontally. The band geometry is clipped out of the mesh and squashed to a
-flat sheet, so one exact closest-point query answers the horizontal
+horizontally. The band geometry is clipped out of the mesh and flattened to a
+sheet (:func:`flatten_obstacles`), so one exact closest-point query answers the horizontal
 clearance for obstacles at any angle (tables on legs block the band, a shelf
 above the body does not).
 
@@ -36,12 +36,14 @@ __all__ = [
     "Navigability",
     "clip_triangles_z",
     "detect_floor_z",
+    "flatten_obstacles",
     "navigability_for",
 ]
 
-# Vertical squash of the body band: horizontal distances to the squashed sheet are
-# exact to sqrt(h^2 + (band * _SQUASH / 2)^2) - h < 1e-6 m at h = 0.1 m.
-_SQUASH = 1e-3
+# Projected triangles thinner than this become curtains along their edges.
+_SLIVER_M = 0.02
+# Half-height of the vertical curtains (metres in the flattened sheet).
+_CURTAIN_HALF_M = 0.5
 _GEODESIC_CACHE_SIZE = 64
 
 
@@ -88,6 +90,49 @@ def clip_triangles_z(tris: NDArray[np.float64], z: float, keep_above: bool) -> N
         else:
             out.append(np.stack([b, c, ac], axis=1))
             out.append(np.stack([b, ac, ab], axis=1))
+    return np.concatenate(out, axis=0)
+
+
+def flatten_obstacles(band: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Turn body-band triangles into a sheet whose 3-D distance from a point at
+    ``z = 0`` is the exact horizontal distance to the band geometry.
+
+    Each triangle is projected to ``z = 0``. A projection thinner than 2 cm
+    (a wall seen from above is a segment) is replaced by vertical curtains
+    along its three edges, spanning ``z`` in [-0.5, 0.5] m: the distance from
+    an outside point at ``z = 0`` to the curtains is its horizontal distance to
+    the thin triangle, and Embree's closest-point queries stay exact (on
+    extreme slivers they were off by up to 30 %).
+
+    Args:
+        band: (N, 3, 3) triangles.
+
+    Returns:
+        (M, 3, 3) triangles.
+    """
+    if band.shape[0] == 0:
+        return band.reshape(0, 3, 3)
+    xy = band[:, :, :2]
+    e0, e1, e2 = xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 1], xy[:, 0] - xy[:, 2]
+    area2 = np.abs(e0[:, 0] * (-e2[:, 1]) - e0[:, 1] * (-e2[:, 0]))
+    longest = np.sqrt(np.maximum.reduce([(e * e).sum(axis=1) for e in (e0, e1, e2)]))
+    thin = area2 < _SLIVER_M * np.maximum(longest, 1e-12)
+    flat = np.zeros((int((~thin).sum()), 3, 3))
+    flat[:, :, :2] = xy[~thin]
+    out = [flat]
+    if thin.any():
+        t = xy[thin]
+        for a_idx, b_idx in ((0, 1), (1, 2), (2, 0)):
+            a, b = t[:, a_idx], t[:, b_idx]
+            keep = np.sum((b - a) ** 2, axis=1) > 1e-12
+            a, b = a[keep], b[keep]
+            h = _CURTAIN_HALF_M
+            lo_a = np.column_stack([a, np.full(len(a), -h)])
+            hi_a = np.column_stack([a, np.full(len(a), h)])
+            lo_b = np.column_stack([b, np.full(len(b), -h)])
+            hi_b = np.column_stack([b, np.full(len(b), h)])
+            out.append(np.stack([lo_a, lo_b, hi_b], axis=1))
+            out.append(np.stack([lo_a, hi_b, hi_a], axis=1))
     return np.concatenate(out, axis=0)
 
 
@@ -151,11 +196,9 @@ class Navigability:
         zmin, zmax = tris[:, :, 2].min(axis=1), tris[:, :, 2].max(axis=1)
         cand = tris[(zmax >= lo_z) & (zmin <= hi_z)]
         band = clip_triangles_z(clip_triangles_z(cand, lo_z, True), hi_z, False)
-        self._band_mid = 0.5 * (hi_z - lo_z) * _SQUASH
         self._obstacles = None
-        if band.shape[0]:
-            flat = band.copy()
-            flat[:, :, 2] = (flat[:, :, 2] - lo_z) * _SQUASH
+        flat = flatten_obstacles(band)
+        if flat.shape[0]:
             obs = o3d.t.geometry.RaycastingScene()
             obs.add_triangles(
                 o3d.core.Tensor(flat.reshape(-1, 3).astype(np.float32)),
@@ -221,7 +264,7 @@ class Navigability:
             return np.full(n, np.inf), np.full((n, 2), np.nan)
         q = np.empty((n, 3), dtype=np.float32)
         q[:, :2] = pts
-        q[:, 2] = self._band_mid
+        q[:, 2] = 0.0
         res = self._obstacles.compute_closest_points(self._o3d.core.Tensor(q))
         cp = res["points"].numpy().astype(np.float64)[:, :2]
         dist = np.hypot(cp[:, 0] - pts[:, 0], cp[:, 1] - pts[:, 1])
