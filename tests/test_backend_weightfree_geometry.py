@@ -192,7 +192,7 @@ def test_photometric_check_rejects_a_repeated_object() -> None:
     checked = WeightFreeGeometry().infer(views)
     assert not checked.pose_valid[-1]  # type: ignore[index]
     assert "photometric check" in str(checked.extras["failure"])
-    assert float(checked.extras["photometric_ncc"]) < 0.35  # type: ignore[arg-type]
+    assert float(checked.extras["photometric_ncc"]) < 0.35  # the default gate is 0.6  # type: ignore[arg-type]
     np.testing.assert_array_equal(checked.world_from_cam[-1], np.eye(4))
     assert s_conf_from_scores(checked.attention_scores, checked.feature_scores) == 0.0
 
@@ -368,3 +368,91 @@ def test_protocol_and_conformance() -> None:
     assert isinstance(backend, GeometryBackend)
     check_geometry_backend(backend, metric_world=True, pose_tolerance=(0.05, 1.0))
     check_geometry_backend(backend, metric_world=True, seed=1)
+
+
+# ------------------------------------------------------------------ the built-in simulator
+
+
+def _builtin_scene_cases(
+    n_goals: int,
+) -> tuple[list[tuple[list[GeometryView], np.ndarray, np.ndarray]], CameraIntrinsics]:
+    """Goals in ProceduralScene(0) with 4 keyframes 0.5-2 m away and <= 45 deg off the
+    goal's heading, each paired with a photo taken in another apartment."""
+    sim_mod = pytest.importorskip("anyimagenav.sim")
+    pytest.importorskip("open3d")
+    sim = sim_mod.MeshSimulator(sim_mod.ProceduralScene(seed=0))
+    other = sim_mod.MeshSimulator(sim_mod.ProceduralScene(seed=1))
+    nav, other_nav = sim.navigability, other.navigability
+    free, other_free = nav.largest_component(), other_nav.largest_component()
+    height = sim.config.sensor.height_m
+    k = sim.intrinsics
+    rng = np.random.default_rng(0)
+    cases = []
+    while len(cases) < n_goals:
+        p = nav.sample_cells(rng, free, 1)[0]
+        yaw = rng.uniform(-math.pi, math.pi)
+        goal = sim_mod.camera_world_from_cam([p[0], p[1], height], yaw)
+        goal_rgb, goal_depth = sim.render(goal)
+        seen = goal_depth[goal_depth > 0]
+        if seen.size < 0.9 * goal_depth.size or np.median(seen) < 1.2:
+            continue  # facing a wall up close: nothing to register
+        target = goal[:3, 3] + goal[:3, 2] * min(float(np.median(seen)), 3.0)
+        keyframes: list[GeometryView] = []
+        for _ in range(100):
+            if len(keyframes) == 4:
+                break
+            r, a = rng.uniform(0.5, 2.0), rng.uniform(-math.pi, math.pi)
+            q = p + r * np.array([math.cos(a), math.sin(a)])
+            if not nav.is_navigable(q):
+                continue
+            kyaw = math.atan2(target[1] - q[1], target[0] - q[0]) + rng.normal(0.0, 0.1)
+            if abs((kyaw - yaw + math.pi) % (2 * math.pi) - math.pi) > math.radians(45.0):
+                continue
+            pose = sim_mod.camera_world_from_cam([q[0], q[1], height], kyaw)
+            rgb, depth = sim.render(pose)
+            if depth[depth.shape[0] // 2, depth.shape[1] // 2] < 0.7 * np.linalg.norm(
+                target - pose[:3, 3]
+            ):
+                continue  # a wall between the keyframe and what the goal sees
+            keyframes.append(
+                GeometryView(rgb=rgb, depth_m=depth, intrinsics=k, world_from_cam=pose)
+            )
+        if len(keyframes) < 4:
+            continue
+        q = other_nav.sample_cells(rng, other_free, 1)[0]
+        photo, _ = other.render(
+            sim_mod.camera_world_from_cam([q[0], q[1], height], rng.uniform(-math.pi, math.pi))
+        )
+        cases.append((keyframes, goal_rgb, goal, photo))
+    return [(kf, g_rgb, g) for kf, g_rgb, g, _ in cases] + [
+        (kf, photo, np.full((4, 4), np.nan)) for kf, _, _, photo in cases
+    ], k
+
+
+@pytest.mark.slow
+def test_builtin_scene_registration_and_another_room() -> None:
+    """Issue 5: median <= 5 cm / 1 deg in a built-in scene, and S_conf separates
+    correct registrations from a goal photo of another room."""
+    n = 10
+    cases, k = _builtin_scene_cases(n)
+    backend = WeightFreeGeometry()
+    pos, rot, s_correct, s_other = [], [], [], []
+    for i, (keyframes, rgb, truth) in enumerate(cases):
+        pred = backend.infer([*keyframes, GeometryView(rgb=rgb, intrinsics=k)])
+        s = s_conf_from_scores(pred.attention_scores, pred.feature_scores)
+        if i >= n:  # another apartment: never posed, S_conf 0
+            assert not pred.pose_valid[-1], pred.extras  # type: ignore[index]
+            s_other.append(s)
+            continue
+        if pred.pose_valid[-1]:  # type: ignore[index]
+            p, r = pose_error(pred.world_from_cam[-1], truth)
+            pos.append(p)
+            rot.append(r)
+            if p < 0.1:
+                s_correct.append(s)
+    assert len(pos) >= 0.7 * n
+    assert float(np.median(pos)) <= 0.05
+    assert float(np.median(rot)) <= 1.0
+    assert len(s_correct) >= 0.6 * n
+    assert max(s_other) == 0.0
+    assert min(s_correct) > TAU

@@ -108,9 +108,12 @@ class WeightFreeGeometryConfig:
     """Keyframe width used as warp source (larger = fewer holes, slower)."""
     photometric_keyframes: int = 4
     """The check warps at most this many keyframes, those with most inliers."""
-    min_ncc: float = 0.35
-    """Reject the pose when the composite NCC is below this."""
-    good_ncc: float = 0.8
+    min_ncc: float = 0.6
+    """Reject the pose when the composite NCC is below this. On the built-in scenes
+    correct registrations scored >= 0.88 and wrong poses from repeated objects or
+    repeated wall textures 0.07-0.52; lower it for real photos under strong
+    lighting changes."""
+    good_ncc: float = 0.9
     """NCC at which the photometric factor of the confidence saturates."""
     min_coverage: float = 0.08
     """Reject when the warped keyframes cover less of the goal view than this."""
