@@ -172,3 +172,16 @@ def test_fixed_grid_without_growth_clips() -> None:
     occ.update(make_obs(pose, render_depth(pose, K, []), K))
     assert occ.spec is SPEC
     assert occ.explored[cell(SPEC, 2.95, 0.0)]
+
+
+def test_incremental_dilation_matches_full_dilation() -> None:
+    from anyimagenav.mapping.occupancy import traversable_from_obstacles
+
+    boxes: list[Box] = [(1.5, 1.7, -2.0, 2.0, 0.0, 2.0), (0.8, 1.0, 0.4, 0.6, 0.0, 0.5)]
+    occ = OccupancyMap(spec=SPEC)
+    for yaw in (0.0, 0.5, -0.5, 1.0):
+        pose = level_pose(0.0, 0.0, yaw)
+        occ.update(make_obs(pose, render_depth(pose, K, boxes), K))
+    full = traversable_from_obstacles(occ.obstacles, 0.18 / 0.05)
+    np.testing.assert_array_equal(occ.traversable, full)
+    assert not occ.traversable.all()

@@ -269,3 +269,18 @@ def test_distance_from_region_crop_matches_full_field_inside() -> None:
     assert np.isinf(crop[150:, 150:]).all()
     with pytest.raises(ShapeError, match="region"):
         planner.distance_from(obst, spec, [2.0, 2.0], region=region[:-1])
+
+
+def test_distance_from_downsampled_is_close() -> None:
+    obst, spec = empty(6.0, 6.0)
+    fill_box(obst, spec, 2.9, 3.1, 0.0, 4.5)
+    planner = SafeFMMPlanner()
+    full = planner.distance_from(obst, spec, [1.0, 1.0])
+    coarse = planner.distance_from(obst, spec, [1.0, 1.0], downsample=2)
+    both = np.isfinite(full) & np.isfinite(coarse)
+    assert both.sum() > 0.9 * np.isfinite(full).sum()
+    assert np.abs(coarse[both] - full[both]).max() < 0.2
+    rc = spec.world_to_cell([5.0, 1.0])  # behind the wall: the detour is kept
+    assert coarse[rc[0], rc[1]] > 7.0
+    with pytest.raises(ConfigError):
+        planner.distance_from(obst, spec, [1.0, 1.0], downsample=0)

@@ -155,13 +155,23 @@ def extract_frontiers(
             raise ShapeError("distance_field", "no NaN (inf marks unreachable cells)", "NaN")
     from scipy import ndimage
 
-    fr = frontier_cells(explored, traversable)
+    # Frontier cells are explored: work on the explored area's bounding box (+1 cell).
+    rows_any = np.flatnonzero(explored.any(axis=1))
+    if rows_any.size == 0:
+        return []
+    cols_any = np.flatnonzero(explored.any(axis=0))
+    r0, r1 = max(0, int(rows_any[0]) - 1), min(spec.rows, int(rows_any[-1]) + 2)
+    c0, c1 = max(0, int(cols_any[0]) - 1), min(spec.cols, int(cols_any[-1]) + 2)
+    # The +1 ring is unexplored, so the crop's frontier cells are exactly the map's.
+    fr = frontier_cells(explored[r0:r1, c0:c1], traversable[r0:r1, c0:c1])
     if not fr.any():
         return []
     labels, n = ndimage.label(fr, structure=np.ones((3, 3), bool))
     min_cells = max(1, math.ceil(cfg.min_size_m / spec.cell_m - 1e-9))
     rows, cols = np.nonzero(labels)
-    lab = labels[rows, cols]
+    labels_rc = labels[rows, cols]
+    rows, cols = rows + r0, cols + c0
+    lab = labels_rc
     order = np.argsort(lab, kind="stable")
     rows, cols, lab = rows[order], cols[order], lab[order]
     bounds = np.searchsorted(lab, np.arange(1, n + 2))

@@ -68,8 +68,9 @@ class OccupancyMapConfig:
     """Obstacles are dilated by this to get the traversable grid."""
     min_obstacle_hits: int = 1
     """Points a cell needs (summed over steps) before it is an obstacle."""
-    pixel_stride: int = 1
-    """Use every ``pixel_stride``-th depth row and column for obstacles."""
+    pixel_stride: int | None = None
+    """Use every ``pixel_stride``-th depth row and column. None: ``ceil(W / 128)``, about
+    128 columns, which at 90 deg HFOV samples 5 m range every ~6 cm (one 5 cm cell)."""
     ray_step_cells: float = 0.5
     """Ray-marching step for the explored sweep, in cells."""
 
@@ -91,7 +92,7 @@ class OccupancyMapConfig:
             raise ConfigError("OccupancyMapConfig: need 0 <= min_depth_m < max_range_m")
         if not (math.isfinite(self.agent_radius_m) and self.agent_radius_m >= 0):
             raise ConfigError("OccupancyMapConfig.agent_radius_m must be finite and >= 0")
-        if self.min_obstacle_hits < 1 or self.pixel_stride < 1:
+        if self.min_obstacle_hits < 1 or (self.pixel_stride is not None and self.pixel_stride < 1):
             raise ConfigError("OccupancyMapConfig: min_obstacle_hits and pixel_stride must be >= 1")
 
 
@@ -123,7 +124,7 @@ class OccupancyMap:
         shape = self._spec.shape if self._spec is not None else (1, 1)
         self._hits = np.zeros(shape, dtype=np.int32)
         self._explored = np.zeros(shape, dtype=bool)
-        self._traversable: NDArray[np.bool_] | None = None
+        self._blocked = np.zeros(shape, dtype=bool)  # obstacles dilated by the agent radius
         self.last_camera_xy: NDArray[np.float64] | None = None
         """World (x, y) of the camera at the last update."""
 
@@ -158,11 +159,9 @@ class OccupancyMap:
     @property
     def traversable(self) -> NDArray[np.bool_]:
         """(rows, cols) bool: not within ``agent_radius_m`` of an obstacle (unknown = free)."""
-        if self._traversable is None:
-            self._traversable = traversable_from_obstacles(
-                self.obstacles, self.config.agent_radius_m / self.config.cell_m
-            )
-        return self._traversable
+        # Obstacles are only ever added, so the dilation is kept up to date
+        # incrementally around new obstacle cells (see update()).
+        return ~self._blocked
 
     @property
     def known_free(self) -> NDArray[np.bool_]:
@@ -190,11 +189,12 @@ class OccupancyMap:
         if old is None or self._hits.shape != old.shape:
             self._hits = np.zeros(new.shape, dtype=np.int32)
             self._explored = np.zeros(new.shape, dtype=bool)
+            self._blocked = np.zeros(new.shape, dtype=bool)
         else:
             self._hits = embed(self._hits, old, new, 0)  # type: ignore[assignment]
             self._explored = embed(self._explored, old, new, False)  # type: ignore[assignment]
+            self._blocked = embed(self._blocked, old, new, False)  # type: ignore[assignment]
         self._spec = new
-        self._traversable = None
 
     def update(self, observation: Observation) -> None:
         """Fuse one RGB-D frame: obstacles, explored sweep, then invalidate traversable.
@@ -217,7 +217,8 @@ class OccupancyMap:
         spec = self.spec
 
         depth = observation.depth_m
-        pts, pix = unproject_depth(depth, observation.intrinsics, pose, stride=cfg.pixel_stride)
+        stride = cfg.pixel_stride or max(1, math.ceil(observation.width / 128))
+        pts, pix = unproject_depth(depth, observation.intrinsics, pose, stride=stride)
         d = depth[pix[:, 0], pix[:, 1]].astype(np.float64)
         in_range = d >= cfg.min_depth_m
         height = pts[:, 2] - floor_z
@@ -229,13 +230,14 @@ class OccupancyMap:
         )
         if is_obst.any():
             cells = spec.world_to_cell(pts[is_obst, :2])
-            ok = spec.contains(cells)
-            flat = cells[ok, 0] * spec.cols + cells[ok, 1]
-            self._hits += (
-                np.bincount(flat, minlength=spec.rows * spec.cols)
-                .reshape(spec.shape)
-                .astype(np.int32)
-            )
+            cells = cells[spec.contains(cells)]
+            flat = np.unique(cells[:, 0] * spec.cols + cells[:, 1], return_counts=True)
+            rr, cc = np.divmod(flat[0], spec.cols)
+            before = self._hits[rr, cc] >= cfg.min_obstacle_hits
+            self._hits[rr, cc] += flat[1].astype(np.int32)
+            new = ~before & (self._hits[rr, cc] >= cfg.min_obstacle_hits)
+            if new.any():
+                self._dilate_new(rr[new], cc[new])
 
         # Explored sweep: one ray per image column, range = farthest valid point's
         # horizontal distance in that column (capped), shadowed by obstacle cells.
@@ -246,9 +248,8 @@ class OccupancyMap:
             horiz = np.minimum(horiz, cfg.max_range_m)
             np.maximum.at(col_range, pix[in_range, 1], horiz)
         # Columns skipped by the stride inherit their left neighbour's range.
-        if cfg.pixel_stride > 1:
-            idx = (np.arange(width) // cfg.pixel_stride) * cfg.pixel_stride
-            col_range = col_range[idx]
+        if stride > 1:
+            col_range = col_range[(np.arange(width) // stride) * stride]
         k = observation.intrinsics
         rays_cam = np.stack(
             [(np.arange(width) + 0.5 - k.cx) / k.fx, np.zeros(width), np.ones(width)], axis=1
@@ -268,7 +269,23 @@ class OccupancyMap:
             )
         self.mark_explored_disk(cam_xy, max(cfg.agent_radius_m, cfg.cell_m))
         self.last_camera_xy = cam_xy
-        self._traversable = None
+
+    def _dilate_new(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
+        """OR the agent-radius disk around new obstacle cells into the blocked grid."""
+        radius = self.config.agent_radius_m / self.config.cell_m
+        spec = self.spec
+        if radius < 1:
+            self._blocked[rows, cols] = True
+            return
+        n = math.floor(radius)
+        r0, r1 = max(0, int(rows.min()) - n), min(spec.rows, int(rows.max()) + n + 1)
+        c0, c1 = max(0, int(cols.min()) - n), min(spec.cols, int(cols.max()) + n + 1)
+        seed = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+        seed[rows - r0, cols - c0] = True
+        from scipy import ndimage
+
+        grown = ndimage.binary_dilation(seed, structure=disk_structure(radius))
+        self._blocked[r0:r1, c0:c1] |= grown
 
     def mark_explored_disk(self, xy_m: NDArray[np.float64], radius_m: float) -> None:
         """Mark the cells whose centres lie within ``radius_m`` of ``xy_m`` as explored."""

@@ -493,12 +493,15 @@ class RelevanceMap:
                 new_c,
                 cfg.decision_threshold,
             )
+            if occupancy is not None and cfg.mask_unexplored:
+                # VLFM zeroes G outside the explored area. The explored area only
+                # grows and values are only written inside the cone window, so
+                # masking the window is the same as masking the whole map.
+                seen = occupancy.explored[r0:r1, c0:c1]
+                v = np.where(seen, v, 0.0)
+                c = np.where(seen, c, 0.0)
             self._value[r0:r1, c0:c1] = v
             self._conf[r0:r1, c0:c1] = c
-        if occupancy is not None and cfg.mask_unexplored:
-            unexplored = ~occupancy.explored
-            self._value[unexplored] = 0.0
-            self._conf[unexplored] = 0.0
         return cone
 
 

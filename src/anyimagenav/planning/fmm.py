@@ -91,14 +91,10 @@ def geodesic_distance_field(
     if max_distance is not None:
         kwargs["narrow"] = float(max_distance)
     dist = skfmm.distance(phi, dx=float(cell_m), **kwargs)
-    filled = np.ma.filled(np.ma.masked_invalid(np.ma.asarray(dist, dtype=np.float64)), np.inf)
-    out = np.asarray(filled, dtype=np.float64)
-    out[~free] = np.inf
+    # Unreachable cells (and, with a narrow band, cells beyond it) come back masked.
+    blocked = np.ma.getmaskarray(dist) | ~free
+    out = np.where(blocked, np.inf, np.ma.getdata(dist)).astype(np.float64, copy=False)
     out[src] = 0.0
-    if max_distance is not None:
-        # skfmm leaves cells outside the narrow band at their phi value (1.0 * sign).
-        band = np.ma.getmaskarray(dist) | (out > max_distance)
-        out[band & ~src] = np.inf
     return out
 
 

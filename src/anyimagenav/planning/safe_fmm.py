@@ -22,8 +22,10 @@ Per call:
    is the short-term waypoint, turned into a discrete action.
 
 Speed: the EDT and the FMM run on a window around the start and the target
-(``window_margin_m``), widened to the full map only when the window holds no
-path. The returned ``distance_field`` lives on ``PlanResult.spec`` (the window).
+(``window_margin_m``), and the FMM first marches only a narrow band from the
+goal (``narrow_band_factor``); both are widened to the full map only when no
+path is found. The returned ``distance_field`` lives on ``PlanResult.spec``
+(the window) and is ``inf`` beyond the band.
 """
 
 from __future__ import annotations
@@ -81,6 +83,8 @@ class SafeFMMPlannerConfig:
     """Only candidates closer (geodesically) to the goal than the agent compete in Eq. 6."""
     window_margin_m: float | None = 3.0
     """Plan on the start/target bounding box grown by this (None: always the full map)."""
+    narrow_band_factor: float | None = 1.5
+    """First try marching only ``factor * euclidean + step + 2 m`` from the goal (None: no limit)."""
     time_budget_s: float | None = None
     """Report TIMEOUT (with the result still filled in) when planning takes longer."""
     max_path_steps: int = 2000
@@ -101,6 +105,8 @@ class SafeFMMPlannerConfig:
             math.isfinite(self.window_margin_m) and self.window_margin_m >= 0
         ):
             raise ConfigError("SafeFMMPlannerConfig.window_margin_m must be >= 0 or None")
+        if self.narrow_band_factor is not None and not self.narrow_band_factor >= 1:
+            raise ConfigError("SafeFMMPlannerConfig.narrow_band_factor must be >= 1 or None")
         if self.time_budget_s is not None and not self.time_budget_s > 0:
             raise ConfigError("SafeFMMPlannerConfig.time_budget_s must be > 0 or None")
         if self.max_path_steps < 1:
@@ -169,6 +175,7 @@ class SafeFMMPlanner:
         max_distance_m: float | None = None,
         region: NDArray[np.bool_] | None = None,
         region_margin_m: float = 1.0,
+        downsample: int = 1,
     ) -> NDArray[np.float64]:
         """Geodesic distance (metres) from ``xy`` to every cell through non-excluded cells.
 
@@ -187,6 +194,10 @@ class SafeFMMPlanner:
                 outside are ``inf``). Pass the explored area: frontier waypoints lie
                 in it, and the box is much smaller than the map early on.
             region_margin_m: Margin around ``region``'s bounding box.
+            downsample: March on cells ``downsample`` times larger (a coarse cell is
+                free if any of its cells is; the hard-exclusion band is >= 3 cells
+                wide at the defaults, so no wall is bridged at 2). Distances are
+                then accurate to about ``downsample * cell_m``; ~4x faster at 2.
 
         Returns:
             (rows, cols) float64 metres, ``inf`` where unreachable (or outside the box).
@@ -216,9 +227,24 @@ class SafeFMMPlanner:
         s_rc = start_rc - np.array([r0, c0])
         safe = (self._clearance(obst, spec.cell_m, grid_kind) >= cfg.agent_radius_m) & ~obst
         _paint_disk(safe, s_rc, cfg.agent_radius_m / spec.cell_m, value=True, keep=~obst)
-        src = np.zeros(obst.shape, dtype=bool)
-        src[s_rc[0], s_rc[1]] = True
-        sub = geodesic_distance_field(safe, src, spec.cell_m, max_distance=max_distance_m)
+        if downsample < 1:
+            raise ConfigError(f"downsample must be >= 1, got {downsample}")
+        if downsample == 1:
+            src = np.zeros(obst.shape, dtype=bool)
+            src[s_rc[0], s_rc[1]] = True
+            sub = geodesic_distance_field(safe, src, spec.cell_m, max_distance=max_distance_m)
+        else:
+            f = downsample
+            h, w = obst.shape
+            hp, wp = -(-h // f) * f, -(-w // f) * f
+            padded = np.zeros((hp, wp), dtype=bool)
+            padded[:h, :w] = safe
+            coarse = np.asarray(padded.reshape(hp // f, f, wp // f, f).any(axis=(1, 3)))
+            src = np.zeros(coarse.shape, dtype=bool)
+            src[s_rc[0] // f, s_rc[1] // f] = True
+            dc = geodesic_distance_field(coarse, src, spec.cell_m * f, max_distance=max_distance_m)
+            sub = np.repeat(np.repeat(dc, f, axis=0), f, axis=1)[:h, :w]
+            sub = np.where(safe, sub, np.inf)
         if (r0, r1, c0, c1) == (0, spec.rows, 0, spec.cols):
             return sub
         out = np.full(spec.shape, np.inf)
@@ -265,7 +291,8 @@ class SafeFMMPlanner:
         result = self._plan_window(
             obstacles, spec, start, start_yaw_rad, start_rc, target_rc, grid_kind, t0, full=False
         )
-        if result.status is PlanStatus.NO_VALID_PATH and result.diagnostics.get("windowed"):
+        limited = result.diagnostics.get("windowed") or result.diagnostics.get("narrow_band")
+        if result.status in (PlanStatus.NO_VALID_PATH, PlanStatus.START_OCCUPIED) and limited:
             result = self._plan_window(
                 obstacles, spec, start, start_yaw_rad, start_rc, target_rc, grid_kind, t0, full=True
             )
@@ -324,7 +351,13 @@ class SafeFMMPlanner:
                 f"no cell within {cfg.goal_radius_m} m of the target has "
                 f"{cfg.agent_radius_m} m clearance",
             )
-        dist = geodesic_distance_field(safe, goal, cell)
+        narrow = None
+        if not full and cfg.narrow_band_factor is not None:
+            # March only as far as a path to the start plausibly needs; the
+            # full retry in plan() covers longer detours.
+            euclid = float(np.hypot(*(s_rc - g_rc))) * cell
+            narrow = cfg.narrow_band_factor * euclid + cfg.step_m + 2.0
+        dist = geodesic_distance_field(safe, goal, cell, max_distance=narrow)
         fmm_ms = (time.perf_counter() - t0) * 1e3
         bonus = cfg.obstacle_weight * np.minimum(clear, cfg.safe_radius_m) / cfg.safe_radius_m
         cost = dist - bonus  # Eq. 6 on every cell; inf stays inf
@@ -376,6 +409,7 @@ class SafeFMMPlanner:
         )
         diag = dict(result.diagnostics)
         diag["windowed"] = float(windowed)
+        diag["narrow_band"] = float(narrow is not None)
         diag["window_cells"] = float(wspec.rows * wspec.cols)
         return dataclasses.replace(result, diagnostics=diag)
 
