@@ -94,8 +94,9 @@ def _env_class() -> type:
             self.observation_space = spaces.Dict(
                 {
                     "rgb": spaces.Box(0, 255, (h, w, 3), np.uint8),
-                    "depth": spaces.Box(0.0, np.inf, (h, w), np.float32),
-                    "world_from_cam": spaces.Box(-np.inf, np.inf, (4, 4), np.float64),
+                    # Finite bounds (gymnasium warns on infinite ones): 1 km depth, 1000 km poses.
+                    "depth": spaces.Box(0.0, 1000.0, (h, w), np.float32),
+                    "world_from_cam": spaces.Box(-1e6, 1e6, (4, 4), np.float64),
                     "goal": spaces.Box(0, 255, (*self._goal_hw, 3), np.uint8),
                 }
             )
@@ -118,7 +119,7 @@ def _env_class() -> type:
                 img = cv2.resize(
                     img, (self._goal_hw[1], self._goal_hw[0]), interpolation=cv2.INTER_AREA
                 )
-            return np.ascontiguousarray(img, dtype=np.uint8)
+            return np.array(img, dtype=np.uint8)  # a fresh copy per call (gymnasium's rule)
 
         def _obs(self, o: Any) -> dict[str, Any]:
             self._last_obs = o
