@@ -153,8 +153,8 @@ def test_pictures_are_written(apartment, tmp_path):
     assert img.shape == (2 * nav.spec.rows, 2 * nav.spec.cols, 3)
     # North up: the goal's marker (red) appears at the row of its +Y position.
     oy = nav.spec.origin_xy_m[1]
-    row = int(round(img.shape[0] - (ep.goal_xyz[1] - oy) / nav.spec.cell_m * 2))
-    col = int(round((ep.goal_xyz[0] - nav.spec.origin_xy_m[0]) / nav.spec.cell_m * 2))
+    row = round(img.shape[0] - (ep.goal_xyz[1] - oy) / nav.spec.cell_m * 2)
+    col = round((ep.goal_xyz[0] - nav.spec.origin_xy_m[0]) / nav.spec.cell_m * 2)
     px = img[min(row, img.shape[0] - 1), min(col, img.shape[1] - 1)]
     assert px[0] > 180 and px[1] < 80
     save_png(tmp_path / "top.png", img)
