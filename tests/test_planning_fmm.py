@@ -284,3 +284,20 @@ def test_distance_from_downsampled_is_close() -> None:
     assert coarse[rc[0], rc[1]] > 7.0
     with pytest.raises(ConfigError):
         planner.distance_from(obst, spec, [1.0, 1.0], downsample=0)
+
+
+def test_plain_planner_semexp_semantics() -> None:
+    obst, spec = empty(6.0, 3.0)
+    planner = FMMPlanner()
+    start = np.array([0.525, 1.525])  # a cell centre
+    res = planner.plan(obst, spec, start, 0.0, [5.525, 1.525])
+    assert res.ok and res.action is DiscreteAction.MOVE_FORWARD
+    # The waypoint is the ring cell (radius 5 cells) straight toward the target.
+    np.testing.assert_allclose(res.waypoint_xy, start + [5 * CELL, 0.0])
+    # Goal dilated by 10 cells, STOP within 5 cells of it: reached at 15 cells, not at 16.
+    assert planner.plan(obst, spec, start, 0.0, start + [15 * CELL, 0.0]).reached
+    assert not planner.plan(obst, spec, start, 0.0, start + [16.5 * CELL, 0.0]).reached
+    # A wall across the whole map: a status, not an exception.
+    fill_box(obst, spec, 3.0, 3.05, 0.0, 3.0)
+    res = planner.plan(obst, spec, start, 0.0, [4.0, 1.525])
+    assert res.status is PlanStatus.NO_VALID_PATH
