@@ -77,8 +77,10 @@ class FrontierScorerConfig:
     """Another frontier must beat the current target's score by this to replace it."""
     match_radius_m: float = 0.5
     """A frontier within this of the current target's waypoint is "the same" target."""
-    reach_radius_m: float = 0.5
-    """The current target is dropped once the agent is within this of it."""
+    reach_radius_m: float = 0.75
+    """The current target is dropped once the agent is within this of it; matches
+    ``SafeFMMPlannerConfig`` (``goal_radius_m`` 0.5 + ``stop_distance_m`` 0.25), where the
+    planner reports it reached -- a smaller value keeps a target the planner says STOP to."""
     sticky_distance_factor: float = 0.8
     """The current target's ``D`` is multiplied by this before scoring (1 = no stickiness)."""
 
