@@ -151,6 +151,20 @@ def test_field_of_view_search_recovers_unknown_goal_intrinsics(
     assert float(np.median([e[1] for e in errors])) <= 1.0
 
 
+def test_large_goal_photo_is_downscaled_for_sift(room: SyntheticRoom) -> None:
+    case = make_geometry_case(2, n_keyframes=4, image_size=SIZE, room=room)
+    k_big = CameraIntrinsics.from_hfov(800, 600, 70.0)
+    photo, _ = room.render(case.world_from_cam[-1], k_big)
+    backend = WeightFreeGeometry(max_image_side_px=400)
+    for known in (k_big, None):
+        pred = backend.infer([*case.views[:-1], GeometryView(rgb=photo, intrinsics=known)])
+        assert pred.pose_valid[-1]  # type: ignore[index]
+        assert (pred.intrinsics[-1].width, pred.intrinsics[-1].height) == (800, 600)
+        assert pred.intrinsics[-1].hfov_deg == pytest.approx(70.0, abs=1.0)
+        pos, rot = pose_error(pred.world_from_cam[-1], case.world_from_cam[-1])
+        assert pos < 0.05 and rot < 1.0
+
+
 def _repeated_poster_case() -> tuple[list[GeometryView], np.ndarray]:
     """The same poster on two walls; keyframes only see the copy (a confident wrong pose)."""
     base = SyntheticRoom.generate(3, n_blocks=0)
@@ -295,6 +309,7 @@ def test_bad_input(room: SyntheticRoom, backend: WeightFreeGeometry) -> None:
         {"max_keyframes": 0},
         {"feature_cache_size": -1},
         {"photometric_width": 8},
+        {"max_image_side_px": 16},
     ],
 )
 def test_config_validation(options: dict[str, object]) -> None:

@@ -83,6 +83,9 @@ class WeightFreeGeometryConfig:
     """SIFT keypoints kept per image (strongest first)."""
     sift_contrast_threshold: float = 0.03
     """SIFT's contrast threshold (OpenCV default 0.04; lower finds more on dim walls)."""
+    max_image_side_px: int = 640
+    """Larger images (a user's full-resolution photo) are downscaled to this longest
+    side before SIFT; keypoints are mapped back to the input's pixels."""
     ratio: float = 0.8
     """Lowe's ratio test on descriptor distances."""
     mutual: bool = True
@@ -90,7 +93,8 @@ class WeightFreeGeometryConfig:
     min_inliers: int = 12
     """Inlier gate: fewer PnP inliers reject the pose (chance matches reach ~6)."""
     ransac_reproj_px: float = 3.0
-    """RANSAC inlier threshold in goal-image pixels."""
+    """RANSAC inlier threshold in pixels of the goal image SIFT ran on (scaled up
+    for a goal downscaled by ``max_image_side_px``)."""
     ransac_iterations: int = 1000
     """RANSAC iterations (OpenCV stops earlier at ``ransac_confidence``)."""
     ransac_confidence: float = 0.999
@@ -133,6 +137,8 @@ class WeightFreeGeometryConfig:
     def __post_init__(self) -> None:
         if self.max_keypoints < 8:
             raise ConfigError(f"max_keypoints must be >= 8, got {self.max_keypoints}")
+        if self.max_image_side_px < 32:
+            raise ConfigError(f"max_image_side_px must be >= 32, got {self.max_image_side_px}")
         if not 0.0 < self.ratio <= 1.0:
             raise ConfigError(f"ratio must be in (0, 1], got {self.ratio}")
         if self.min_inliers < 6:
@@ -176,6 +182,8 @@ class _Features:
     """(n, 2) keypoints in library pixel coordinates (pixel centres at +0.5)."""
     desc: NDArray[np.float32]
     """(n, 128) RootSIFT descriptors, unit L2 norm."""
+    scale: float = 1.0
+    """Size of the image SIFT ran on relative to the input (<= 1)."""
 
 
 @dataclass(slots=True)
@@ -359,15 +367,24 @@ class WeightFreeGeometry:
                 return hit
         cv2 = self._cv2
         grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+        side = max(grey.shape)
+        scale = min(1.0, self.config.max_image_side_px / side)
+        if scale < 1.0:
+            size = (max(1, round(grey.shape[1] * scale)), max(1, round(grey.shape[0] * scale)))
+            grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
+            scale_xy = np.array([size[0] / rgb.shape[1], size[1] / rgb.shape[0]])
+        else:
+            scale_xy = np.ones(2)
         kps, desc = self._sift.detectAndCompute(grey, None)
         if desc is None or len(kps) == 0:
-            feats = _Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32))
+            feats = _Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32), scale)
         else:
             # OpenCV puts pixel centres at integers; the library at +0.5.
-            uv = np.array([kp.pt for kp in kps], np.float64) + 0.5
+            # Continuous coordinates scale linearly under pixel-centre-aligned resizing.
+            uv = (np.array([kp.pt for kp in kps], np.float64) + 0.5) / scale_xy
             d = desc.astype(np.float32)
             d /= np.maximum(d.sum(axis=1, keepdims=True), 1e-6)  # RootSIFT: L1, then sqrt
-            feats = _Features(uv, np.sqrt(d))
+            feats = _Features(uv, np.sqrt(d), scale)
         if cache_on:
             self._cache[key] = feats
             while len(self._cache) > self.config.feature_cache_size:
@@ -517,7 +534,9 @@ class WeightFreeGeometry:
             )
 
         t0 = time.perf_counter()
-        solution, k_mat = self._solve(obj, img, goal.intrinsics, width, height, diag)
+        # The threshold is in the pixels SIFT saw; a downscaled goal's are larger.
+        reproj_px = cfg.ransac_reproj_px / gf.scale
+        solution, k_mat = self._solve(obj, img, goal.intrinsics, width, height, reproj_px, diag)
         timing["pnp"] = 1e3 * (time.perf_counter() - t0)
         if solution is None:
             return failed("PnP failed with every solver")
@@ -592,27 +611,35 @@ class WeightFreeGeometry:
         intrinsics: CameraIntrinsics | None,
         width: int,
         height: int,
+        reproj_px: float,
         diag: dict[str, object],
     ) -> tuple[PnPSolution | None, NDArray[np.float64]]:
         cfg = self.config
         cv2 = self._cv2
-        kwargs = dict(
-            reproj_px=cfg.ransac_reproj_px,
-            iterations=cfg.ransac_iterations,
-            confidence=cfg.ransac_confidence,
-        )
+
+        def ransac(k: NDArray[np.float64]) -> PnPSolution | None:
+            return solve_pnp_ransac(
+                cv2,
+                obj,
+                img,
+                k,
+                reproj_px=reproj_px,
+                iterations=cfg.ransac_iterations,
+                confidence=cfg.ransac_confidence,
+            )
+
         if intrinsics is not None:
             k = intrinsics.K
-            sol = solve_pnp_ransac(cv2, obj, img, k, **kwargs)  # type: ignore[arg-type]
+            sol = ransac(k)
             if sol is None:
                 return None, k
-            return refine_pose(cv2, obj, img, k, sol, reproj_px=cfg.ransac_reproj_px), k
+            return refine_pose(cv2, obj, img, k, sol, reproj_px=reproj_px), k
         # Unknown goal intrinsics: search the field of view, keep the best inlier count.
         best: tuple[PnPSolution, NDArray[np.float64]] | None = None
         scores: dict[float, int] = {}
         for hfov in cfg.hfov_grid_deg:
             k = CameraIntrinsics.from_hfov(width, height, hfov).K
-            sol = solve_pnp_ransac(cv2, obj, img, k, **kwargs)  # type: ignore[arg-type]
+            sol = ransac(k)
             scores[hfov] = 0 if sol is None else sol.n_inliers
             if sol is not None and (
                 best is None
@@ -624,12 +651,12 @@ class WeightFreeGeometry:
         if best is None:
             return None, CameraIntrinsics.from_hfov(width, height, cfg.fallback_hfov_deg).K
         sol, k = best
-        sol = refine_pose(cv2, obj, img, k, sol, reproj_px=cfg.ransac_reproj_px)
+        sol = refine_pose(cv2, obj, img, k, sol, reproj_px=reproj_px)
         if cfg.refine_focal:
             lo_deg = max(5.0, min(cfg.hfov_grid_deg) - 15.0)
             hi_deg = min(175.0, max(cfg.hfov_grid_deg) + 15.0)
 
-            def f_of(deg: float) -> float:
+            def focal(deg: float) -> float:
                 return (width / 2.0) / math.tan(math.radians(deg) / 2.0)
 
             sol, k = refine_pose_and_focal(
@@ -638,7 +665,7 @@ class WeightFreeGeometry:
                 img,
                 k,
                 sol,
-                reproj_px=cfg.ransac_reproj_px,
-                focal_bounds=(f_of(hi_deg), f_of(lo_deg)),
+                reproj_px=reproj_px,
+                focal_bounds=(focal(hi_deg), focal(lo_deg)),
             )
         return sol, k
