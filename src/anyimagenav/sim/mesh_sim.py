@@ -123,7 +123,9 @@ class RaycastRenderer:
         flat_rows = np.nonzero(~has_tex)[0]
         ti[flat_rows, 0] = self.atlas.tile_x0[pal_id] + pal_idx % pal_size
         ti[flat_rows, 1] = self.atlas.tile_y0[pal_id] + pal_idx // pal_size
-        self._tri_int = ti
+        # Column 4: Lambert shade in 1/256 units, for integer shading.
+        self._tri_int = np.zeros((n_tri, 5), dtype=np.int32)
+        self._tri_int[:, :4] = ti
         # Per-triangle float data: uv0, uv1 - uv0, uv2 - uv0, unit normal, plane offset,
         # texel density (texels per metre), Lambert shade.
         tf = np.zeros((n_tri, 12), dtype=np.float64)
@@ -139,6 +141,15 @@ class RaycastRenderer:
         tf[:, 10] = np.where(has_tex, np.sqrt(uv_area2 / np.maximum(area2, 1e-30)), 0.0)
         tf[:, 11] = _AMBIENT + (1 - _AMBIENT) * np.abs(unit @ _LIGHT)
         self._tri_float = tf.astype(np.float32)
+        self._tri_int[:, 4] = np.round(tf[:, 11] * 256.0).astype(np.int32)
+        if self.atlas.flat_rgb.shape[0] >= 2**31:
+            raise ConfigError(
+                "the texture atlas is too large (>= 2^31 texels); lower max_texture_size"
+            )
+        self._tri_float_cm = np.ascontiguousarray(self._tri_float.T)
+        self._tri_int_cm = np.ascontiguousarray(self._tri_int.T)
+        self._level_offsets = self.atlas.level_offsets.astype(np.int32)
+        self._level_widths = self.atlas.level_widths.astype(np.int32)
         self._corner_colors = (
             scene.vertex_colors[scene.triangles].astype(np.float32)
             if self._use_vertex_colors and scene.vertex_colors is not None
@@ -157,8 +168,8 @@ class RaycastRenderer:
             dy = np.broadcast_to(((i - intr.cy) / intr.fy)[:, None], (intr.height, intr.width))
             dx32 = np.ascontiguousarray(dx.ravel(), dtype=np.float32)
             dy32 = np.ascontiguousarray(dy.ravel(), dtype=np.float32)
-            norm2 = (dx32 * dx32 + dy32 * dy32 + 1.0).astype(np.float32)
-            cached = (dx32, dy32, norm2)
+            norm = np.sqrt(dx32 * dx32 + dy32 * dy32 + 1.0).astype(np.float32)
+            cached = (dx32, dy32, norm)
             if len(self._ray_cache) > 8:
                 self._ray_cache.clear()
             self._ray_cache[key] = cached
@@ -210,62 +221,76 @@ class RaycastRenderer:
         t = res["t_hit"]
         hit = np.isfinite(t)
         all_hit = bool(hit.all())
-        idx = None if all_hit else np.flatnonzero(hit)
+        idx: NDArray[np.intp] = np.zeros(0, dtype=np.intp) if all_hit else np.flatnonzero(hit)
         prim_raw = res["primitive_ids"]
-        pid = prim_raw if all_hit else prim_raw[idx]
-        buv = res["primitive_uvs"] if all_hit else res["primitive_uvs"][idx]
-        tz = t if all_hit else t[idx]
+        pid = prim_raw if all_hit else np.take(prim_raw, idx)
+        buv = res["primitive_uvs"] if all_hit else np.take(res["primitive_uvs"], idx, axis=0)
+        tz = t if all_hit else np.take(t, idx)
         n = pid.shape[0]
-        rgb_hit = np.zeros((n, 3), dtype=np.float32)
+        rgb_hit = np.zeros((n, 3), dtype=np.uint8)
         if n:
-            f = self._tri_float[pid]
+            # np.take is several times faster than fancy indexing for row gathers.
+            # Channel-major (k, N) gathers keep every channel contiguous.
+            f = np.take(self._tri_float_cm, pid, axis=1)
+            ti = np.take(self._tri_int_cm, pid, axis=1)
             b1, b2 = buv[:, 0], buv[:, 1]
             if self._corner_colors is None or self._has_tex.any():
-                u = f[:, 0] + b1 * f[:, 2] + b2 * f[:, 4]
-                v = f[:, 1] + b1 * f[:, 3] + b2 * f[:, 5]
-                ti = self._tri_int[pid]
+                u = f[0] + b1 * f[2] + b2 * f[4]
+                v = f[1] + b1 * f[3] + b2 * f[5]
                 if mipmap:
-                    _, _, norm2 = self._camera_rays(intr)
-                    o = pose[:3, 3]
-                    # Distance from the camera to the hit triangle's plane: t |n . d| = h,
-                    # so the footprint t |d| / (f cos) = t^2 |d|^2 / (f h).
-                    h = np.abs(f[:, 6] * o[0] + f[:, 7] * o[1] + f[:, 8] * o[2] - f[:, 9])
-                    d2 = norm2 if all_hit else norm2[idx]
-                    tt = tz * tz * d2
-                    h = np.maximum(h, 0.15 * tz * np.sqrt(d2))
-                    texels = tt * f[:, 10] / (np.float32(intr.fx) * h)
-                    # Round log2 via frexp: level = floor(log2(texels * sqrt(2))).
-                    _, ex = np.frexp(texels * np.float32(math.sqrt(2.0)))
-                    level = np.clip(ex.astype(np.int64) - 1, 0, ti[:, 3])
+                    _, _, norm = self._camera_rays(intr)
+                    o = pose[:3, 3].astype(np.float32)
+                    # Footprint of a pixel on the surface, in texels (Eq. of a pinhole
+                    # footprint: r / (f cos)), with r = t |d| the range and t |n . d| = h
+                    # the distance from the camera to the triangle's plane:
+                    # texels = density * (t |d|)^2 / (f h).
+                    h = np.abs(f[6] * o[0] + f[7] * o[1] + f[8] * o[2] - f[9])
+                    rng_m = tz * (norm if all_hit else np.take(norm, idx))
+                    # Grazing angles: cap the anisotropy at 1 / 0.15.
+                    np.maximum(h, np.float32(0.15) * rng_m, out=h)
+                    texels = rng_m * rng_m * f[10] / (np.float32(intr.fx) * h)
+                    # Level = round(log2(texels)) = exponent of texels * sqrt(2), minus 1.
+                    _, level = np.frexp(texels * np.float32(math.sqrt(2.0)))
+                    level -= 1
+                    np.maximum(level, 0, out=level)
+                    np.minimum(level, ti[3], out=level)
                 else:
-                    level = np.zeros(n, dtype=np.int64)
-                size = np.maximum(ti[:, 2] >> level, 1)
-                fu = u - np.floor(u)
-                fv = v - np.floor(v)
-                col = np.minimum((fu * size).astype(np.int64), size - 1) + (ti[:, 0] >> level)
-                row = np.minimum((fv * size).astype(np.int64), size - 1) + (ti[:, 1] >> level)
-                flat_idx = (
-                    self.atlas.level_offsets[level] + row * self.atlas.level_widths[level] + col
-                )
-                rgb_hit = self.atlas.flat_rgb[flat_idx].astype(np.float32)
+                    level = np.zeros(n, dtype=np.int32)
+                size = ti[2] >> level
+                col = ((u - np.floor(u)) * size).astype(np.int32)
+                np.minimum(col, size - 1, out=col)
+                col += ti[0] >> level
+                row = ((v - np.floor(v)) * size).astype(np.int32)
+                np.minimum(row, size - 1, out=row)
+                row += ti[1] >> level
+                row *= np.take(self._level_widths, level)
+                row += col
+                row += np.take(self._level_offsets, level)
+                rgb_hit = np.take(self.atlas.flat_rgb, row, axis=0)
             if self._corner_colors is not None:
                 flat = ~self._has_tex[pid]
                 cc = self._corner_colors[pid[flat]]
                 w1, w2 = b1[flat, None], b2[flat, None]
-                rgb_hit[flat] = cc[:, 0] + w1 * (cc[:, 1] - cc[:, 0]) + w2 * (cc[:, 2] - cc[:, 0])
-            rgb_hit *= f[:, 11:12]
+                mixed = cc[:, 0] + w1 * (cc[:, 1] - cc[:, 0]) + w2 * (cc[:, 2] - cc[:, 0])
+                rgb_hit = np.array(rgb_hit)
+                rgb_hit[flat] = np.clip(mixed + 0.5, 0, 255).astype(np.uint8)
+            # Lambert shade as an integer multiply (shade in 1/256 units, <= 256).
+            shaded = rgb_hit.astype(np.uint16)
+            shaded *= ti[4][:, None].astype(np.uint16)
+            shaded >>= 8
+            rgb_hit = shaded.astype(np.uint8)
         h_img, w_img = intrinsics.height, intrinsics.width
         if all_hit:
             rgb = rgb_hit
             prim = pid.astype(np.int64)
         else:
-            rgb = np.zeros((t.shape[0], 3), dtype=np.float32)
+            rgb = np.zeros((t.shape[0], 3), dtype=np.uint8)
             rgb[idx] = rgb_hit
             prim = np.full(t.shape[0], -1, dtype=np.int64)
             prim[idx] = pid
         depth = np.array(t, dtype=np.float32)
         if s > 1:
-            rgb_img = rgb.reshape(h_img, s, w_img, s, 3).mean(axis=(1, 3))
+            rgb_img = rgb.reshape(h_img, s, w_img, s, 3).mean(axis=(1, 3)) + 0.5
             c = (s - 1) // 2
             depth_img = depth.reshape(h_img, s, w_img, s)[:, c, :, c]
             prim_img = prim.reshape(h_img, s, w_img, s)[:, c, :, c]
@@ -273,7 +298,7 @@ class RaycastRenderer:
             rgb_img = rgb.reshape(h_img, w_img, 3)
             depth_img = depth.reshape(h_img, w_img)
             prim_img = prim.reshape(h_img, w_img)
-        out_rgb = (rgb_img + 0.5).astype(np.uint8)
+        out_rgb = rgb_img.astype(np.uint8)
         return out_rgb, np.ascontiguousarray(depth_img), np.ascontiguousarray(prim_img)
 
 
