@@ -39,7 +39,7 @@ def test_one_segment_on_the_open_side() -> None:
     f = fr[0]
     assert set(f.cells_rc[:, 1].tolist()) == {59}  # the right edge only
     rows = f.cells_rc[:, 0]
-    assert rows.min() == 23 and rows.max() == 56  # walls dilated by 3.6 cells are not traversable
+    assert rows.min() == 24 and rows.max() == 55  # within 0.18 m of a wall cell edge: blocked
     assert f.waypoint_rc[1] == 59 and abs(f.waypoint_rc[0] - 39.5) <= 0.5
     assert trav[f.waypoint_rc] and explored[f.waypoint_rc]  # on the traversable, explored side
     np.testing.assert_allclose(f.waypoint_xy, SPEC.cell_to_world(f.waypoint_rc))

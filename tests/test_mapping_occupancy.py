@@ -75,7 +75,7 @@ def test_wall_in_front_marks_obstacles_and_shadow() -> None:
     assert not ex[cell(occ.spec, 2.5, 0.0)]  # behind the wall: shadowed
     assert not ex[cell(occ.spec, -1.0, 0.0)]  # behind the camera
     assert not ex[cell(occ.spec, 1.0, 1.5)]  # outside the 90 deg cone
-    # Traversable: the wall dilated by 0.18 m (3.6 cells); unknown counts as free.
+    # Traversable: 0.18 m clearance to the wall cells' edges; unknown counts as free.
     trav = occ.traversable
     assert not trav[cell(occ.spec, 1.88, 0.0)]
     assert trav[cell(occ.spec, 1.75, 0.0)]

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from anyimagenav.backends import FeatureMap
 from anyimagenav.errors import ConfigError, DegenerateInputError, ShapeError
@@ -29,6 +31,7 @@ from anyimagenav.mapping import (
     project_relevance,
     row_weighted_max,
 )
+from anyimagenav.mapping.similarity import best_match_and_mutual_nn
 from anyimagenav.types import CameraIntrinsics, Observation
 
 POSE = look_at([0.0, 0.0, 0.88], [1.0, 0.0, 0.88])  # at the origin, looking along +X
@@ -187,6 +190,9 @@ def test_positional_vs_best_match_and_mutual_nn() -> None:
     assert mutual_nn_fraction(_fm(cur), _fm(goal)) == pytest.approx(1.0)
     other = rng.normal(size=(2, 3, 16))
     assert mutual_nn_fraction(_fm(cur), _fm(other)) < 1.0
+    other_best, other_mnn = best_match_and_mutual_nn(_fm(cur), _fm(other))
+    np.testing.assert_allclose(other_best, best_match_relevance(_fm(cur), _fm(other)))
+    assert other_mnn == mutual_nn_fraction(_fm(cur), _fm(other))
     # Best-match accepts a goal grid of another size; positional does not.
     assert best_match_relevance(_fm(cur), _fm(cur[:1])).shape == (2, 3)
     with pytest.raises(ShapeError, match="goal"):
@@ -269,3 +275,24 @@ def test_bad_inputs() -> None:
     cone = rel.update(obs_bad, np.ones((4, 8)))
     assert np.isfinite(cone.values).all()
     assert rel.last_column_depth is not None and rel.last_column_depth[5] == 0.0
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.floats(-math.pi, math.pi), st.floats(0.5, 4.0), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0)
+)
+def test_projected_cone_stays_inside_the_fov_and_depth(
+    yaw: float, depth: float, x: float, y: float
+) -> None:
+    k = CameraIntrinsics.from_hfov(16, 8, 79.0)
+    pose = look_at([x, y, 0.88], [x + math.cos(yaw), y + math.sin(yaw), 0.88])
+    cone = project_relevance(np.ones(16), np.full(16, depth), k, pose, SPEC)
+    r0, _, c0, _ = cone.window
+    cells = np.argwhere(cone.visible) + np.array([r0, c0])
+    assert cells.shape[0] > 0
+    d = SPEC.cell_to_world(cells) - [x, y]
+    fwd = d[:, 0] * math.cos(yaw) + d[:, 1] * math.sin(yaw)
+    lat = d[:, 0] * math.sin(yaw) - d[:, 1] * math.cos(yaw)
+    assert (fwd > 0).all() and (fwd <= depth + 1e-9).all()
+    assert (np.abs(np.degrees(np.arctan2(lat, fwd))) <= 79.0 / 2 + 1e-9).all()
+    assert (cone.values >= 0).all() and (cone.values <= 1).all()

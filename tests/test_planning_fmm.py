@@ -301,3 +301,26 @@ def test_plain_planner_semexp_semantics() -> None:
     fill_box(obst, spec, 3.0, 3.05, 0.0, 3.0)
     res = planner.plan(obst, spec, start, 0.0, [4.0, 1.525])
     assert res.status is PlanStatus.NO_VALID_PATH
+
+
+def test_traversable_grid_input_matches_obstacle_input() -> None:
+    from anyimagenav.mapping.occupancy import traversable_from_obstacles
+
+    obst, spec = gap_map()
+    trav = traversable_from_obstacles(obst, 0.18 / CELL)
+    start, target = np.array([1.5, 1.0]), np.array([4.5, 1.0])
+    a = SafeFMMPlanner().plan(obst, spec, start, 0.0, target)
+    b = SafeFMMPlanner().plan(trav, spec, start, 0.0, target, grid_kind="traversable")
+    assert a.ok and b.ok
+    assert not crosses(b.path_xy, 0.0, 2.55)  # the narrow gap stays closed
+    assert b.cost_m == pytest.approx(a.cost_m, rel=0.05)
+
+
+def test_occupancy_traversable_uses_the_planner_clearance_convention() -> None:
+    from anyimagenav.mapping.occupancy import traversable_from_obstacles
+
+    rng = np.random.default_rng(3)
+    for radius in (0.18, 0.1, 0.3):
+        obst = rng.random((40, 50)) < 0.03
+        trav = traversable_from_obstacles(obst, radius / CELL)
+        np.testing.assert_array_equal(trav, (clearance_m(obst, CELL) >= radius) & ~obst)

@@ -29,6 +29,7 @@ from anyimagenav.mapping.relevance import (
     row_weighted_max,
 )
 from anyimagenav.mapping.similarity import (
+    best_match_and_mutual_nn,
     best_match_relevance,
     dense_relevance,
     mutual_nn_fraction,
@@ -47,6 +48,7 @@ __all__ = [
     "RelevanceGateConfig",
     "RelevanceMap",
     "RelevanceMapConfig",
+    "best_match_and_mutual_nn",
     "best_match_relevance",
     "column_max_depth",
     "cone_mask",

@@ -272,11 +272,8 @@ class OccupancyMap:
 
     def _dilate_new(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
         """OR the agent-radius disk around new obstacle cells into the blocked grid."""
-        radius = self.config.agent_radius_m / self.config.cell_m
+        radius = _edge_radius_cells(self.config.agent_radius_m / self.config.cell_m)
         spec = self.spec
-        if radius < 1:
-            self._blocked[rows, cols] = True
-            return
         n = math.floor(radius)
         r0, r1 = max(0, int(rows.min()) - n), min(spec.rows, int(rows.max()) + n + 1)
         c0, c1 = max(0, int(cols.min()) - n), min(spec.cols, int(cols.max()) + n + 1)
@@ -364,10 +361,21 @@ def disk_structure(radius_cells: float) -> NDArray[np.bool_]:
     return np.asarray((off[:, None] ** 2 + off[None, :] ** 2) <= radius_cells**2 + 1e-9)
 
 
+def _edge_radius_cells(radius_cells: float) -> float:
+    # A cell is blocked when the distance from its centre to the *edge* of an
+    # obstacle cell (centre distance - 1/2 cell) is below the radius: the same
+    # clearance convention as SafeFMMPlanner (a 7-cell, 0.35 m gap is closed
+    # for r_agent = 0.18 m). Offsets of length < radius + 1/2 are in the disk.
+    return radius_cells + 0.5 - 1e-6
+
+
 def traversable_from_obstacles(
     obstacles: NDArray[np.bool_], radius_cells: float
 ) -> NDArray[np.bool_]:
-    """Cells farther than ``radius_cells`` (centre to centre) from every obstacle cell.
+    """Cells whose clearance to every obstacle cell's edge is at least ``radius_cells``.
+
+    Clearance is measured as in :func:`anyimagenav.planning.clearance_m`:
+    centre-to-centre distance minus half a cell.
 
     Args:
         obstacles: (rows, cols) bool.
@@ -376,9 +384,10 @@ def traversable_from_obstacles(
     Returns:
         (rows, cols) bool traversable grid; unknown cells are traversable.
     """
-    if radius_cells < 1 or not obstacles.any():
+    if not obstacles.any():
         return np.asarray(~obstacles)
     from scipy import ndimage
 
-    dil = ndimage.binary_dilation(obstacles, structure=disk_structure(radius_cells))
+    structure = disk_structure(_edge_radius_cells(radius_cells))
+    dil = ndimage.binary_dilation(obstacles, structure=structure)
     return np.asarray(~dil)

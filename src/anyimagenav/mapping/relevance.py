@@ -43,8 +43,10 @@ from anyimagenav.mapping.occupancy import OccupancyMap
 from anyimagenav.mapping.similarity import (
     Normalisation,
     RelevanceForm,
+    best_match_and_mutual_nn,
     dense_relevance,
     mutual_nn_fraction,
+    normalise_relevance,
 )
 from anyimagenav.types import CameraIntrinsics, Observation
 
@@ -442,9 +444,13 @@ class RelevanceMap:
                 raise ShapeError(
                     "relevance", "a relevance image or both current and goal", "neither"
                 )
-            s = dense_relevance(current, goal, cfg.form, cfg.normalisation, cfg.temperature)
-            if cfg.gate_score == "mutual_nn":
-                gate_score = mutual_nn_fraction(current, goal)
+            if cfg.form == "best_match" and cfg.gate_score == "mutual_nn":
+                raw, gate_score = best_match_and_mutual_nn(current, goal)
+                s = normalise_relevance(raw, cfg.normalisation, cfg.temperature)
+            else:
+                s = dense_relevance(current, goal, cfg.form, cfg.normalisation, cfg.temperature)
+                if cfg.gate_score == "mutual_nn":
+                    gate_score = mutual_nn_fraction(current, goal)
         else:
             s = _check_relevance(relevance)
         self.s_rel = float(s.max())

@@ -40,6 +40,7 @@ from anyimagenav.errors import ConfigError, ShapeError
 __all__ = [
     "Normalisation",
     "RelevanceForm",
+    "best_match_and_mutual_nn",
     "best_match_relevance",
     "dense_relevance",
     "mutual_nn_fraction",
@@ -127,6 +128,24 @@ def mutual_nn_fraction(
     back = sims.argmax(axis=0)
     mutual = int((back[fwd] == np.arange(sims.shape[0])).sum())
     return float(mutual / min(sims.shape))
+
+
+def best_match_and_mutual_nn(
+    current: FeatureMap | NDArray[np.floating], goal: FeatureMap | NDArray[np.floating]
+) -> tuple[NDArray[np.float64], float]:
+    """:func:`best_match_relevance` and :func:`mutual_nn_fraction` from one similarity matrix.
+
+    The (N_current x N_goal) cosine matrix dominates both costs; this computes it once.
+    """
+    a = _unit_features("current", current)
+    b = _unit_features("goal", goal)
+    if a.shape[2] != b.shape[2]:
+        raise ShapeError("goal", f"descriptor size {a.shape[2]} (same as current)", b.shape[2])
+    sims = a.reshape(-1, a.shape[2]) @ b.reshape(-1, b.shape[2]).T
+    fwd = sims.argmax(axis=1)
+    best = np.clip(sims[np.arange(sims.shape[0]), fwd].astype(np.float64), -1.0, 1.0)
+    mutual = int((sims.argmax(axis=0)[fwd] == np.arange(sims.shape[0])).sum())
+    return np.asarray(best.reshape(a.shape[:2]), dtype=np.float64), float(mutual / min(sims.shape))
 
 
 def normalise_relevance(
