@@ -198,6 +198,15 @@ class _QueryResult:
     ncc: float = 0.0
 
 
+def _keyframe_parts(
+    view: GeometryView,
+) -> tuple[NDArray[np.floating], CameraIntrinsics, NDArray[np.float64]]:
+    """Depth, intrinsics and pose of a keyframe view (checked when views are sorted)."""
+    if view.depth_m is None or view.intrinsics is None or view.world_from_cam is None:
+        raise BackendError("internal: a keyframe lacks depth_m, intrinsics or world_from_cam")
+    return view.depth_m, view.intrinsics, view.world_from_cam
+
+
 def _intrinsics_from_k(k: NDArray[np.float64], width: int, height: int) -> CameraIntrinsics:
     return CameraIntrinsics(
         fx=float(k[0, 0]),
@@ -414,9 +423,8 @@ class WeightFreeGeometry:
         self, view: GeometryView, uv: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """World points of keyframe pixels ``uv`` and which of them are usable."""
-        assert view.depth_m is not None and view.intrinsics is not None  # keyframes only
-        assert view.world_from_cam is not None
-        depth = np.asarray(view.depth_m, np.float64)
+        depth_m, k, pose = _keyframe_parts(view)
+        depth = np.asarray(depth_m, np.float64)
         h, w = depth.shape
         lo, hi = self.config.depth_range_m
         cols = np.clip(np.floor(uv[:, 0]).astype(np.intp), 1, w - 2)
@@ -440,14 +448,11 @@ class WeightFreeGeometry:
             + depth[y0 + 1, x0] * (1 - fx) * fy
             + depth[y0 + 1, x0 + 1] * fx * fy
         )
-        k = view.intrinsics
         cam = np.stack([(uv[:, 0] - k.cx) / k.fx * z, (uv[:, 1] - k.cy) / k.fy * z, z], axis=1)
-        pose = view.world_from_cam
         return cam @ pose[:3, :3].T + pose[:3, 3], ok & np.isfinite(z)
 
     def _warp_source(self, view: GeometryView) -> WarpSource:
-        assert view.depth_m is not None and view.intrinsics is not None
-        assert view.world_from_cam is not None
+        depth_m, intrinsics, pose = _keyframe_parts(view)
         cv2 = self._cv2
         h, w = view.rgb.shape[:2]
         ws = min(self.config.photometric_source_width, w)
@@ -455,14 +460,13 @@ class WeightFreeGeometry:
         grey = cv2.cvtColor(np.ascontiguousarray(view.rgb), cv2.COLOR_RGB2GRAY)
         grey = cv2.resize(grey, (ws, hs), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
         depth = cv2.resize(
-            np.asarray(view.depth_m, np.float32), (ws, hs), interpolation=cv2.INTER_NEAREST
+            np.asarray(depth_m, np.float32), (ws, hs), interpolation=cv2.INTER_NEAREST
         ).astype(np.float64)
-        k = view.intrinsics.scaled(ws, hs)
+        k = intrinsics.scaled(ws, hs)
         lo, hi = self.config.depth_range_m
         rows, cols = np.nonzero(np.isfinite(depth) & (depth > lo) & (depth < hi))
         z = depth[rows, cols]
         cam = np.stack([(cols + 0.5 - k.cx) / k.fx * z, (rows + 0.5 - k.cy) / k.fy * z, z], axis=1)
-        pose = view.world_from_cam
         return WarpSource(grey[rows, cols], cam @ pose[:3, :3].T + pose[:3, 3])
 
     def _register(self, views: list[GeometryView], q: int, keyframes: list[int]) -> _QueryResult:
