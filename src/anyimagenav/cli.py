@@ -285,6 +285,7 @@ def _cmd_ablate(args: argparse.Namespace) -> int:
         resume=args.resume,
         runner=runner,
         progress=not args.no_progress,
+        clip_weights=args.clip_weights,
     )
     print(ablation_markdown(table))
     print(f"Wrote {Path(args.out) / 'ablation.md'} and {Path(args.out) / 'ablation.json'}.")
@@ -503,6 +504,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--presets", default="all", metavar="LIST",
         help="comma list of preset names, or 'all' (default)",
     )  # fmt: skip
+    p.add_argument(
+        "--clip-weights",
+        default=None,
+        metavar="DIR",
+        help="local CLIP weights (a save_pretrained directory) for the 'clip' row; "
+        "without it that row is skipped (nothing is downloaded)",
+    )
     _add_run_options(p)
     for action in p._actions:
         if action.dest in ("episodes", "out"):

@@ -17,6 +17,7 @@ from typing import Any, TextIO
 from anyimagenav.errors import AnyImageNavError, ConfigError, format_choices
 from anyimagenav.eval.executors import make_executor
 from anyimagenav.eval.harness import check_out_dir, evaluate, write_json_atomic
+from anyimagenav.eval.overrides import merge_overrides
 from anyimagenav.eval.presets import ABLATIONS, Preset
 from anyimagenav.eval.runner import DEFAULT_RUNNER, preflight
 
@@ -50,6 +51,7 @@ def run_ablation(
     resume: bool = False,
     runner: str = DEFAULT_RUNNER,
     progress: bool | TextIO = True,
+    clip_weights: str | None = None,
 ) -> dict[str, Any]:
     """Run each selected preset on ``episodes``; return and write the table.
 
@@ -65,6 +67,8 @@ def run_ablation(
         resume: Continue an interrupted ablation in ``out_dir``.
         runner: Episode runner's dotted path.
         progress: As :func:`~anyimagenav.eval.harness.evaluate`.
+        clip_weights: Local CLIP weights directory for the ``clip`` row (without it
+            the row is skipped: nothing is downloaded).
 
     Returns:
         ``{"rows": [{"name", "title", "group", "status", "reason", <summary keys>}, ...]}``.
@@ -79,6 +83,10 @@ def run_ablation(
     runnable: list[tuple[Preset, dict[str, Any]]] = []
     for p in chosen:
         cfg: dict[str, Any] = dict(p.config)
+        if p.name == "clip" and clip_weights:
+            cfg = merge_overrides(
+                cfg, {"agent": {"backends": {"feature_options": {"weights_path": clip_weights}}}}
+            )
         if base_task:
             cfg["task"] = base_task
         try:
