@@ -146,8 +146,6 @@ class RaycastRenderer:
             raise ConfigError(
                 "the texture atlas is too large (>= 2^31 texels); lower max_texture_size"
             )
-        self._tri_float_cm = np.ascontiguousarray(self._tri_float.T)
-        self._tri_int_cm = np.ascontiguousarray(self._tri_int.T)
         self._level_offsets = self.atlas.level_offsets.astype(np.int32)
         self._level_widths = self.atlas.level_widths.astype(np.int32)
         self._corner_colors = (
@@ -230,9 +228,10 @@ class RaycastRenderer:
         rgb_hit = np.zeros((n, 3), dtype=np.uint8)
         if n:
             # np.take is several times faster than fancy indexing for row gathers.
-            # Channel-major (k, N) gathers keep every channel contiguous.
-            f = np.take(self._tri_float_cm, pid, axis=1)
-            ti = np.take(self._tri_int_cm, pid, axis=1)
+            # Row gathers (one cache line per pixel even on million-triangle meshes),
+            # used through strided channel views (copies cost more than they save).
+            f = np.take(self._tri_float, pid, axis=0).T
+            ti = np.take(self._tri_int, pid, axis=0).T
             b1, b2 = buv[:, 0], buv[:, 1]
             if self._corner_colors is None or self._has_tex.any():
                 u = f[0] + b1 * f[2] + b2 * f[4]
