@@ -55,13 +55,11 @@ def test_bev_checks_layer_shapes_and_crops() -> None:
     with pytest.raises(ShapeError, match="explored"):
         render_bev(BevLayers(spec, np.zeros((10, 10), bool)))
     explored = np.zeros((200, 200), bool)
-    explored[90:110, 90:110] = True
+    explored[90:110, 80:120] = True  # 1 m (rows, along y) x 2 m (cols, along x)
     rel = np.random.default_rng(0).random((200, 200))
     img = render_bev(BevLayers(spec, explored, None, rel, goal=(0.0, 0.0, 0.0)), size_px=200)
-    # Only the explored 1 m x 1 m square plus the 1 m margin on each side is shown.
-    assert img.shape[:2] == (200, 200)
-    cells_per_px = 60 / 200
-    assert abs(cells_per_px - 0.3) < 1e-9
+    # Only the explored area plus the 1 m margin on each side is shown: 3 m x 4 m.
+    assert img.shape[:2] == (150, 200)
     blank = render_bev(BevLayers(spec), size_px=64)  # nothing known: the whole grid
     assert blank.shape[:2] == (64, 64)
 
