@@ -105,3 +105,17 @@ def test_bad_inputs() -> None:
         spec.world_to_cell([[np.nan, 0.0]])
     with pytest.raises(ShapeError, match="array"):
         embed(np.zeros((2, 2)), spec, spec)
+
+
+def test_recentered_rolling_window() -> None:
+    spec = GridSpec((0.0, 0.0), 0.5, (4, 6))
+    moved = spec.recentered([10.1, -3.2])
+    assert moved.shape == spec.shape
+    assert moved.world_to_cell([10.1, -3.2]).tolist() == [2, 3]
+    r, c = moved.offset_of(spec)  # still aligned: a whole number of cells apart
+    assert (r, c) == (9, -17)  # origin moved by (-9, +17) cells
+    a = np.arange(24.0).reshape(4, 6)
+    back = embed(
+        embed(a, spec, spec.recentered([1.6, 1.1]), np.nan), spec.recentered([1.6, 1.1]), spec
+    )
+    np.testing.assert_array_equal(back, a)

@@ -208,6 +208,21 @@ class GridSpec:
             return self
         return self.grown(b_r, a_r, b_c, a_c)
 
+    def recentered(self, xy_m: ArrayLike) -> GridSpec:
+        """The same-shape grid moved by whole cells so ``xy_m`` is (nearly) at its centre.
+
+        The result stays aligned with ``self`` (use :func:`embed` to move maps over),
+        so a robot-centric rolling window keeps every cell centre where it was.
+        """
+        centre = as_array("xy_m", xy_m, (2,))
+        here = self.world_to_cell(centre)
+        d_row = int(here[0]) - self.rows // 2
+        d_col = int(here[1]) - self.cols // 2
+        ox, oy = self.origin_xy_m
+        return GridSpec(
+            (ox + d_col * self.cell_m, oy + d_row * self.cell_m), self.cell_m, self.shape
+        )
+
     def offset_of(self, other: GridSpec) -> tuple[int, int]:
         """``(row, col)`` of ``other``'s cell (0, 0) in this grid.
 
