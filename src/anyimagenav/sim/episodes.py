@@ -232,7 +232,8 @@ def generate_episodes(
 
     ImageNav goals use the agent's camera (``sim_config.sensor``) at a
     navigable point with a random heading, kept only if the view is open
-    (most pixels see farther than 0.8 m). Instance ImageNav goals look at an
+    (75 % of pixels see farther than 0.8 m) and informative (an object covers
+    3 % of it, or the median depth exceeds 2.5 m). Instance ImageNav goals look at an
     object from a navigable view point 1-2.5 m away with their own hfov in
     [60, 120] deg, height 0.8-1.5 m and pitch within 20 deg, kept only if the
     object covers at least 4 % of the photo.
@@ -344,10 +345,16 @@ def _imagenav_goal(
     z = float(nav.floor_at(xy[None, :])[0])
     yaw = float(rng.uniform(-math.pi, math.pi))
     pose = camera_world_from_cam([xy[0], xy[1], z + cfg.sensor.height_m], yaw, 0.0)
-    # Reject views into a nearby wall: most of a low-resolution depth must be open.
+    # Reject uninformative goal photos: most of a low-resolution depth must be open
+    # (not a nearby wall), and the view must show an object or reach far.
     probe = CameraIntrinsics.from_hfov(32, 32, cfg.sensor.hfov_deg)
-    _, depth, _ = renderer.render(pose, probe, mipmap=False)
+    _, depth, prim = renderer.render(pose, probe, mipmap=False)
     if float(np.mean(np.isfinite(depth) & (depth > 0.8))) < 0.75:
+        return None
+    hit = prim >= 0
+    objects = np.zeros(prim.shape, dtype=bool)
+    objects[hit] = renderer.scene.tri_object[prim[hit]] >= 0
+    if float(objects.mean()) < 0.03 and float(np.median(depth[hit])) < 2.5:
         return None
     return pose, cfg.sensor.intrinsics, -1
 

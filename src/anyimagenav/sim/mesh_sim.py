@@ -26,6 +26,7 @@ squared distance moved (+1e-5) is less than the squared distance commanded.
 from __future__ import annotations
 
 import math
+import os
 import zlib
 from typing import TYPE_CHECKING, Any
 
@@ -44,7 +45,7 @@ from anyimagenav.sim.base import (
     check_action,
 )
 from anyimagenav.sim.navigability import Navigability, navigability_for
-from anyimagenav.sim.scenes import Scene
+from anyimagenav.sim.scenes import Scene, SceneRef
 from anyimagenav.sim.textures import TextureAtlas
 from anyimagenav.types import CameraIntrinsics, Observation
 
@@ -401,6 +402,18 @@ def _last_clear(
         return None
     out: NDArray[np.float64] = pos + (target - pos) * lo
     return out
+
+
+def _same_scene(a: SceneRef, b: SceneRef) -> bool:
+    """Whether two references can name the same scene (in-memory scenes match anything;
+    file scenes match by file name, since datasets store relative paths)."""
+    if a.kind == "memory" or b.kind == "memory":
+        return True
+    if a.kind != b.kind:
+        return False
+    if a.kind == "procedural":
+        return (a.seed, a.params) == (b.seed, b.params)
+    return os.path.basename(str(a.path)) == os.path.basename(str(b.path))
 
 
 class MeshSimulator:

@@ -362,6 +362,39 @@ class Navigability:
         d = float(self.geodesic_field(b)[ca])
         return max(d, float(np.linalg.norm(a - b)))
 
+    def shortest_path(self, a_xy: ArrayLike, b_xy: ArrayLike) -> NDArray[np.float64]:
+        """A shortest navigable path from ``a`` to ``b`` as (N, 2) world points.
+
+        Steepest descent on the FMM field over the 8 neighbours of each cell,
+        from ``a``'s cell to ``b``'s, with the exact end points prepended and
+        appended. Empty (0, 2) when ``b`` is unreachable from ``a``.
+        """
+        a = as_array("a_xy", a_xy, (2,))
+        b = as_array("b_xy", b_xy, (2,))
+        ca, cb = self.navigable_cell_near(a), self.navigable_cell_near(b)
+        if ca is None or cb is None or self._labels[ca] != self._labels[cb]:
+            return np.zeros((0, 2))
+        field = self.geodesic_field(b)
+        cells = [ca]
+        cur = ca
+        rows, cols = self.spec.shape
+        for _ in range(rows * cols):
+            if cur == cb:
+                break
+            best, best_v = cur, field[cur]
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    r, c = cur[0] + dr, cur[1] + dc
+                    if (dr or dc) and 0 <= r < rows and 0 <= c < cols and field[r, c] < best_v:
+                        best, best_v = (r, c), field[r, c]
+            if best == cur:
+                break  # a local minimum of the discrete field next to the goal cell
+            cur = best
+            cells.append(cur)
+        pts = self.spec.cell_to_world(np.asarray(cells))
+        out: NDArray[np.float64] = np.vstack([a[None], pts, b[None]])
+        return out
+
     def sample_cells(
         self, rng: np.random.Generator, mask: NDArray[np.bool_], n: int
     ) -> NDArray[np.float64]:

@@ -24,7 +24,13 @@ from anyimagenav.sim.navigability import Navigability, navigability_for
 from anyimagenav.sim.scenes import Scene
 from anyimagenav.types import Observation
 
-__all__ = ["depth_to_color", "save_observation", "save_png", "topdown_image"]
+__all__ = [
+    "depth_to_color",
+    "save_observation",
+    "save_png",
+    "save_scene_pictures",
+    "topdown_image",
+]
 
 _FREE = (235, 235, 228)
 _BLOCKED = (110, 110, 120)
@@ -158,3 +164,49 @@ def save_observation(
         save_png(base + "_depth.png", depth_to_color(obs.depth_m, max_depth_m)),
         save_png(base + "_depth_mm.png", mm),
     ]
+
+
+def save_scene_pictures(
+    out_dir: str | os.PathLike[str],
+    seed: int = 0,
+    *,
+    width: int = 256,
+    height: int = 256,
+    task: str = "imagenav",
+) -> dict[str, Path]:
+    """Generate a procedural scene and one episode, and save its pictures.
+
+    Writes ``goal.png``, ``frame_rgb.png``, ``frame_depth.png``,
+    ``frame_depth_mm.png`` and ``topdown.png`` (navigable area, the shortest
+    path, start and goal with its heading) into ``out_dir``.
+
+    Returns:
+        Name -> path of every file written.
+    """
+    from anyimagenav.sim.base import SensorConfig, SimConfig
+    from anyimagenav.sim.episodes import generate_episodes
+    from anyimagenav.sim.mesh_sim import MeshSimulator
+    from anyimagenav.sim.scenes import ProceduralScene
+
+    out = Path(out_dir)
+    scene = ProceduralScene(seed)
+    cfg = SimConfig(sensor=SensorConfig(width=width, height=height))
+    (ep,) = generate_episodes(scene, task, 1, seed=seed, sim_config=cfg, difficulties=("medium",))
+    sim = MeshSimulator(scene, cfg)
+    obs = sim.reset(ep)
+    nav = sim.navigability
+    path = nav.shortest_path(ep.start_xyz[:2], ep.goal_xyz[:2])
+    files = {"goal": save_png(out / "goal.png", sim.goal_image().rgb)}
+    rgb, depth, mm = save_observation(out / "frame", obs, max_depth_m=cfg.sensor.depth_max_m)
+    files.update(frame_rgb=rgb, frame_depth=depth, frame_depth_mm=mm)
+    top = topdown_image(
+        nav,
+        path_xy=path,
+        start_xy=ep.start_xyz[:2],
+        goal_xy=ep.goal_xyz[:2],
+        goal_yaw_rad=ep.goal_yaw_rad,
+        agent_xy=ep.start_xyz[:2],
+        agent_yaw_rad=ep.start_yaw_rad,
+    )
+    files["topdown"] = save_png(out / "topdown.png", top)
+    return files

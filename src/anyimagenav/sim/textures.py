@@ -196,11 +196,11 @@ def wallpaper_texture(
     _check_size(size)
     y, x = np.mgrid[0:size, 0:size].astype(np.float64) / size
     base = np.asarray(color, dtype=np.float64)
-    other = base * rng.uniform(0.5, 0.9, 3)
+    other = base * rng.uniform(0.8, 0.95, 3)
     stripes = (np.floor(x * 8) % 2)[..., None]
     img = base * (1 - stripes) + other * stripes
     motif = (np.abs(((x * 4) % 1) - 0.5) + np.abs(((y * 4) % 1) - 0.5)) < 0.18
-    img[motif] = base[::-1] * 0.8
+    img[motif] = base[::-1] * 0.9
     img *= (0.9 + 0.2 * _periodic_noise(size, rng, 0.8))[..., None]
     return _to_uint8(img)
 
