@@ -162,3 +162,11 @@ def test_pictures_are_written(apartment, tmp_path):
     assert colored.shape == (24, 32, 3)
     with pytest.raises(ConfigError):
         save_png(tmp_path / "x.jpg", img)
+
+
+def test_save_scene_pictures_writes_every_picture(tmp_path):
+    from anyimagenav.sim.render import save_scene_pictures
+
+    files = save_scene_pictures(tmp_path, seed=2, width=48, height=32)
+    assert set(files) == {"goal", "frame_rgb", "frame_depth", "frame_depth_mm", "topdown"}
+    assert all(p.is_file() and p.stat().st_size > 0 for p in files.values())

@@ -266,3 +266,26 @@ def test_scene_validation():
             tri_object=scene.tri_object,
         )
     assert "triangles" in str(exc.value)
+
+
+def test_shortest_path_goes_around_the_wall_through_navigable_cells():
+    scene = box_room(extra=[((0.0, -3.0), (0.0, 1.0))])
+    nav = navigability_for(scene, AgentBodyConfig())
+    a, b = np.array([-1.0, -1.0]), np.array([1.0, -1.0])
+    path = nav.shortest_path(a, b)
+    np.testing.assert_allclose(path[0], a)
+    np.testing.assert_allclose(path[-1], b)
+    assert path[:, 1].max() > 1.0  # over the wall's end at y = 1
+    inner = path[1:-1]
+    assert all(nav.navigable[nav.cell_of(p)] for p in inner)
+    length = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    assert nav.geodesic_distance_m(a, b) * 0.95 < length < nav.geodesic_distance_m(a, b) * 1.15
+    assert nav.shortest_path(a, [10.0, 0.0]).shape == (0, 2)
+
+
+def test_posters_name_their_photographs(apartment):
+    posters = [o for o in apartment.objects if o.category == "poster"]
+    assert posters and all(o.source for o in posters)
+    # Different posters in one scene show different photographs (repeats confuse matching).
+    photos = [o.source for o in posters if o.source != "procedural"]
+    assert len(photos) == len(set(photos))

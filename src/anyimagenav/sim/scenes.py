@@ -101,6 +101,8 @@ class SceneObject:
     """Heading of the box's length axis, CCW from +X."""
     front_xy: tuple[float, float] | None = None
     """Unit direction the object faces (posters and furniture against a wall); None = any."""
+    source: str = ""
+    """Where its look comes from (a poster's photograph name)."""
 
 
 @dataclass(eq=False)
@@ -750,8 +752,8 @@ def _generate(
     placed: list[tuple[NDArray[np.float64], float]] = []  # (centre, radius) of placed footprints
     photo_order = list(rng.permutation(len(photos))) if photos else []
     n_pictures = 0
-    for k, room in enumerate(rooms):
-        _furnish_room(mb, rng, cfg, room, k, doors, placed, furn_tex, wood_tex)
+    for room in rooms:
+        _furnish_room(mb, rng, cfg, room, doors, placed, furn_tex, wood_tex)
         n_posters = int(rng.integers(cfg.posters_per_room[0], cfg.posters_per_room[1] + 1))
         for _ in range(n_posters):
             if photo_order and n_pictures < len(photo_order):
@@ -762,7 +764,7 @@ def _generate(
                     cfg.photo_size, np.random.default_rng(rng.integers(0, 2**63))
                 )
                 label = "procedural"
-            if _place_poster(mb, rng, cfg, room, k, doors, placed, img, label):
+            if _place_poster(mb, rng, cfg, room, doors, placed, img, label):
                 n_pictures += 1
 
     info = {
@@ -831,7 +833,6 @@ def _furnish_room(
     rng: np.random.Generator,
     cfg: ProceduralSceneConfig,
     room: NDArray[np.float64],
-    room_idx: int,
     doors: list[NDArray[np.float64]],
     placed: list[tuple[NDArray[np.float64], float]],
     furn_tex: list[int],
@@ -904,7 +905,7 @@ def _furnish_room(
             elif cat == "shelf":
                 mb.add_box(centre, (length, dep), yaw, 0.0, hgt, wood_tex, 0.8, obj=obj)
                 # Books: coloured blocks on the front face make it distinctive.
-                for b in range(int(rng.integers(6, 14))):
+                for _ in range(int(rng.integers(6, 14))):
                     bx = rng.uniform(-length / 2 + 0.05, length / 2 - 0.05)
                     bz = rng.uniform(0.2, hgt - 0.3)
                     col = tuple(int(c) for c in rng.integers(30, 255, 3))
@@ -912,13 +913,11 @@ def _furnish_room(
                     mb.add_box(
                         p, (0.04 + 0.04 * rng.random(), 0.02), yaw, bz, bz + 0.25, -1, 1.0, col, obj
                     )
-                    del b
             else:
                 mb.add_box(centre, (length, dep), yaw, z0, z1, tex, 0.6, obj=obj)
             if cat != "wall_shelf":
                 placed.append((centre, radius))
             break
-    del room_idx
 
 
 def _place_poster(
@@ -926,7 +925,6 @@ def _place_poster(
     rng: np.random.Generator,
     cfg: ProceduralSceneConfig,
     room: NDArray[np.float64],
-    room_idx: int,
     doors: list[NDArray[np.float64]],
     placed: list[tuple[NDArray[np.float64], float]],
     image: NDArray[np.uint8],
@@ -961,6 +959,7 @@ def _place_poster(
                 size_xyz=(float(w), 0.01, float(hgt)),
                 yaw_rad=float(math.atan2(e[1], e[0])),
                 front_xy=(float(inward[0]), float(inward[1])),
+                source=label,
             )
         )
         # Seen from inside the room the wall runs right-to-left along e, so the
@@ -973,7 +972,6 @@ def _place_poster(
             [left[0], left[1], zc - hgt / 2],
         ]
         mb.add_quad(corners, tex, (1.0, 1.0), obj=obj)
-        del label, room_idx
         return True
     return False
 
