@@ -141,7 +141,8 @@ class HandcraftedFeatures:
         cv2 = self._cv2
         crop = np.ascontiguousarray(img[: rows * s, : cols * s])
         rgbf = crop.astype(np.float32)
-        grey = rgbf @ np.array([0.299, 0.587, 0.114], np.float32)
+        # Explicit weighted sum: an (N, 3) @ (3,) product would go through BLAS.
+        grey = 0.299 * rgbf[..., 0] + 0.587 * rgbf[..., 1] + 0.114 * rgbf[..., 2]
 
         blocks = []
         if cfg.gradient_weight > 0:

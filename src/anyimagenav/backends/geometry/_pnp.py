@@ -25,7 +25,24 @@ __all__ = [
     "refine_pose",
     "refine_pose_and_focal",
     "solve_pnp_ransac",
+    "transform_points_blas_free",
 ]
+
+
+def transform_points_blas_free(
+    a_from_b: NDArray[np.float64], points_b: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(N, 3) points mapped by a (4, 4) or (3, 4) transform, without a BLAS call.
+
+    numpy's (N, 3) @ (3, 3) goes through multi-threaded BLAS, which on a shared
+    CPU (or right after open3d's ray casting) was 5-40x slower than these nine
+    multiply-adds (DESIGN.md section 5).
+    """
+    out = np.empty((points_b.shape[0], 3))
+    x, y, z = points_b[:, 0], points_b[:, 1], points_b[:, 2]
+    for r in range(3):
+        out[:, r] = a_from_b[r, 0] * x + a_from_b[r, 1] * y + a_from_b[r, 2] * z + a_from_b[r, 3]
+    return out
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -63,7 +80,7 @@ def _reproj_errors(
     img: NDArray[np.float64],
     k: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    cam = obj @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+    cam = transform_points_blas_free(cam_from_world, obj)
     z = cam[:, 2]
     front = z > 1e-6
     safe = np.where(front, z, 1.0)
@@ -178,7 +195,7 @@ def _focal_residuals(
 ) -> NDArray[np.float64]:
     """Reprojection residuals of (rvec, tvec, log f) with a fixed principal point."""
     rot, _ = cv2.Rodrigues(x[:3])
-    cam = obj @ rot.T + x[3:6]
+    cam = transform_points_blas_free(np.column_stack([rot, x[3:6]]), obj)
     f = math.exp(x[6])
     z = np.maximum(cam[:, 2], 1e-6)
     return np.concatenate(
@@ -254,7 +271,7 @@ class WarpSource:
 def _splat(
     source: WarpSource, cam_from_world: NDArray[np.float64], target: CameraIntrinsics
 ) -> tuple[NDArray[np.intp], NDArray[np.float64], NDArray[np.float32]]:
-    cam = source.points_world @ cam_from_world[:3, :3].T + cam_from_world[:3, 3]
+    cam = transform_points_blas_free(cam_from_world, source.points_world)
     z = cam[:, 2]
     front = z > 1e-3
     safe = np.where(front, z, 1.0)

@@ -67,6 +67,7 @@ from anyimagenav.backends.geometry._pnp import (
     refine_pose,
     refine_pose_and_focal,
     solve_pnp_ransac,
+    transform_points_blas_free,
 )
 from anyimagenav.errors import BackendError, ConfigError, ShapeError
 from anyimagenav.geometry.transforms import invert_se3
@@ -407,7 +408,9 @@ class WeightFreeGeometry:
         empty = (np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, np.float32))
         if a.desc.shape[0] < 2 or b.desc.shape[0] < 2:
             return empty
-        sim = a.desc @ b.desc.T
+        # cv2.gemm, not numpy's matmul: multi-threaded BLAS oversubscribes a shared CPU
+        # (measured 1.5 ms vs 10 ms CPU for 450 x 450 SIFT descriptors).
+        sim = self._cv2.gemm(a.desc, b.desc, 1.0, None, 0.0, flags=self._cv2.GEMM_2_T)
         best = np.argmax(sim, axis=1)
         rows = np.arange(sim.shape[0])
         s1 = sim[rows, best]
@@ -449,7 +452,7 @@ class WeightFreeGeometry:
             + depth[y0 + 1, x0 + 1] * fx * fy
         )
         cam = np.stack([(uv[:, 0] - k.cx) / k.fx * z, (uv[:, 1] - k.cy) / k.fy * z, z], axis=1)
-        return cam @ pose[:3, :3].T + pose[:3, 3], ok & np.isfinite(z)
+        return transform_points_blas_free(pose, cam), ok & np.isfinite(z)
 
     def _warp_source(self, view: GeometryView) -> WarpSource:
         depth_m, intrinsics, pose = _keyframe_parts(view)
@@ -467,7 +470,7 @@ class WeightFreeGeometry:
         rows, cols = np.nonzero(np.isfinite(depth) & (depth > lo) & (depth < hi))
         z = depth[rows, cols]
         cam = np.stack([(cols + 0.5 - k.cx) / k.fx * z, (rows + 0.5 - k.cy) / k.fy * z, z], axis=1)
-        return WarpSource(grey[rows, cols], cam @ pose[:3, :3].T + pose[:3, 3])
+        return WarpSource(grey[rows, cols], transform_points_blas_free(pose, cam))
 
     def _register(self, views: list[GeometryView], q: int, keyframes: list[int]) -> _QueryResult:
         cfg = self.config
