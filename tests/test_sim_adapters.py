@@ -170,3 +170,16 @@ def test_save_scene_pictures_writes_every_picture(tmp_path):
     files = save_scene_pictures(tmp_path, seed=2, width=48, height=32)
     assert set(files) == {"goal", "frame_rgb", "frame_depth", "frame_depth_mm", "topdown"}
     assert all(p.is_file() and p.stat().st_size > 0 for p in files.values())
+
+
+def test_blas_thread_limit_is_scoped():
+    from anyimagenav.sim import blas_threads, limited_blas_threads, set_blas_threads
+
+    before = blas_threads()
+    if before is None:
+        pytest.skip("no OpenBLAS library found in this process")
+    with limited_blas_threads(1):
+        assert blas_threads() == 1
+    assert blas_threads() == before
+    with pytest.raises(ConfigError):
+        set_blas_threads(0)

@@ -41,6 +41,7 @@ from anyimagenav.sim.scenes import (
     SceneRef,
     scene_from_ref,
 )
+from anyimagenav.sim.threads import blas_threads, limited_blas_threads, set_blas_threads
 
 __all__ = [
     "DIFFICULTY_RANGES_M",
@@ -67,12 +68,14 @@ __all__ = [
     "SimConfig",
     "Simulator",
     "TaskSettings",
+    "blas_threads",
     "camera_world_from_cam",
     "detect_floor_z",
     "difficulty_of",
     "export_glb",
     "generate_episodes",
     "habitat_imagenav_goal_yaw",
+    "limited_blas_threads",
     "load_episodes",
     "load_scene",
     "move_body",
@@ -80,4 +83,5 @@ __all__ = [
     "read_habitat_episodes",
     "save_episodes",
     "scene_from_ref",
+    "set_blas_threads",
 ]
