@@ -21,7 +21,7 @@ import logging
 from collections.abc import Iterator
 from typing import Any
 
-from anyimagenav._optional import is_available
+from anyimagenav._optional import is_available, require
 from anyimagenav.errors import ConfigError
 
 __all__ = ["blas_threads", "limited_blas_threads", "set_blas_threads"]
@@ -88,9 +88,8 @@ def set_blas_threads(n: int) -> bool:
     if not isinstance(n, int) or n < 1:
         raise ConfigError(f"n must be a positive integer, got {n!r}")
     if is_available("threadpoolctl"):
-        import threadpoolctl
-
-        threadpoolctl.threadpool_limits(limits=n, user_api="blas")
+        tpc = require("threadpoolctl", extra="core", purpose="BLAS thread limits")
+        tpc.threadpool_limits(limits=n, user_api="blas")
         return True
     done = False
     for lib in _openblas_libs():
