@@ -164,3 +164,11 @@ def test_bad_inputs() -> None:
         FrontierScorerConfig(theta_relev=0.0)
     with pytest.raises(ConfigError):
         FrontierScorerConfig(w_d=-1.0)
+
+
+def test_select_without_distance_field_uses_straight_line_distance() -> None:
+    near, far = _frontier(1.0, 0.0, d=math.nan), _frontier(6.0, 0.0, d=math.nan)
+    choice = FrontierScorer(ABLATION_PRESETS["d_only"]).select([far, near], [0.0, 0.0])
+    assert choice.index == 1
+    with pytest.raises(ShapeError, match="distance_m"):
+        FrontierScorer().score([near])  # score() has no agent position to fall back on

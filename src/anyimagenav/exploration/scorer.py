@@ -273,7 +273,8 @@ class FrontierScorer:
         Args:
             frontiers: The candidates (possibly empty).
             agent_xy: (2,) agent world (x, y), for the reached check.
-            distance_m: (N,) geodesic ``D`` (default: each frontier's ``distance_m``).
+            distance_m: (N,) geodesic ``D`` (default: each frontier's ``distance_m``;
+                NaN entries -- no distance field -- become the straight-line distance).
             heading_deviation_deg: (N,) ``A`` in degrees (default 0).
 
         Returns:
@@ -289,6 +290,11 @@ class FrontierScorer:
         ).reshape(-1)
         if d.shape != (n,):
             raise ShapeError("distance_m", f"({n},) (one per frontier)", d.shape)
+        if n and np.isnan(d).any():
+            # Frontiers extracted without a distance field: fall back to the
+            # straight-line distance (a lower bound of the geodesic D).
+            wps = np.stack([f.waypoint_xy for f in frontiers])
+            d = np.where(np.isnan(d), np.hypot(*(wps - agent).T), d)
         keep: int | None = None
         target = self.target_xy
         if target is not None and n and float(np.hypot(*(agent - target))) > cfg.reach_radius_m:
