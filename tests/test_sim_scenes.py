@@ -289,3 +289,11 @@ def test_posters_name_their_photographs(apartment):
     # Different posters in one scene show different photographs (repeats confuse matching).
     photos = [o.source for o in posters if o.source != "procedural"]
     assert len(photos) == len(set(photos))
+
+
+def test_block_prefilter_matches_exact_clearance(apartment):
+    nav = navigability_for(apartment, AgentBodyConfig())
+    rows, cols = np.nonzero(np.isfinite(nav.floor_height))
+    pts = nav.spec.cell_to_world(np.stack([rows, cols], 1))
+    exact = nav.clearance(pts)[0] >= nav.body.radius_m
+    np.testing.assert_array_equal(nav.navigable[rows, cols], exact)

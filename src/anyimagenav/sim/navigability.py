@@ -99,7 +99,8 @@ def flatten_obstacles(band: NDArray[np.float64]) -> NDArray[np.float64]:
 
     Each triangle is projected to ``z = 0``. A projection thinner than 2 cm
     (a wall seen from above is a segment) is replaced by vertical curtains
-    along its three edges, spanning ``z`` in [-0.5, 0.5] m: the distance from
+    along its edges (only the longest one for an exactly vertical triangle;
+    duplicates removed), spanning ``z`` in [-0.5, 0.5] m: the distance from
     an outside point at ``z = 0`` to the curtains is its horizontal distance to
     the thin triangle, and Embree's closest-point queries stay exact (on
     extreme slivers they were off by up to 30 %).
@@ -122,17 +123,43 @@ def flatten_obstacles(band: NDArray[np.float64]) -> NDArray[np.float64]:
     out = [flat]
     if thin.any():
         t = xy[thin]
-        for a_idx, b_idx in ((0, 1), (1, 2), (2, 0)):
-            a, b = t[:, a_idx], t[:, b_idx]
-            keep = np.sum((b - a) ** 2, axis=1) > 1e-12
-            a, b = a[keep], b[keep]
-            h = _CURTAIN_HALF_M
-            lo_a = np.column_stack([a, np.full(len(a), -h)])
-            hi_a = np.column_stack([a, np.full(len(a), h)])
-            lo_b = np.column_stack([b, np.full(len(b), -h)])
-            hi_b = np.column_stack([b, np.full(len(b), h)])
-            out.append(np.stack([lo_a, lo_b, hi_b], axis=1))
-            out.append(np.stack([lo_a, hi_b, hi_a], axis=1))
+        # A vertical triangle projects to a segment: its longest edge covers the other
+        # two. Thin but not degenerate projections keep all three edges.
+        degenerate = area2[thin] < 1e-9 * np.maximum(longest[thin], 1e-12)
+        segs = []
+        lens = np.stack([(e * e).sum(axis=1) for e in (e0, e1, e2)], axis=1)[thin]
+        k_long = np.argmax(lens, axis=1)
+        ends = np.array([[0, 1], [1, 2], [2, 0]])
+        rows = np.nonzero(degenerate)[0]
+        segs.append(
+            np.stack([t[rows, ends[k_long[rows], 0]], t[rows, ends[k_long[rows], 1]]], axis=1)
+        )
+        rows = np.nonzero(~degenerate)[0]
+        for a_idx, b_idx in ends:
+            segs.append(np.stack([t[rows, a_idx], t[rows, b_idx]], axis=1))
+        seg = np.concatenate(segs, axis=0)  # (S, 2, 2)
+        seg = seg[np.sum((seg[:, 1] - seg[:, 0]) ** 2, axis=1) > 1e-12]
+        # Shared edges and the stacked rows of a finely tessellated wall project to
+        # identical segments: keep one of each (endpoints sorted, 1 um grid).
+        key = np.round(seg * 1e6).astype(np.int64)
+        swap = (key[:, 0, 0] > key[:, 1, 0]) | (
+            (key[:, 0, 0] == key[:, 1, 0]) & (key[:, 0, 1] > key[:, 1, 1])
+        )
+        key[swap] = key[swap][:, ::-1]
+        k4 = key.reshape(-1, 4)
+        order = np.lexsort(k4.T[::-1])
+        sk = k4[order]
+        new = np.ones(len(sk), dtype=bool)
+        new[1:] = np.any(sk[1:] != sk[:-1], axis=1)
+        seg = seg[np.sort(order[new])]
+        a, b = seg[:, 0], seg[:, 1]
+        h = _CURTAIN_HALF_M
+        lo_a = np.column_stack([a, np.full(len(a), -h)])
+        hi_a = np.column_stack([a, np.full(len(a), h)])
+        lo_b = np.column_stack([b, np.full(len(b), -h)])
+        hi_b = np.column_stack([b, np.full(len(b), h)])
+        out.append(np.stack([lo_a, lo_b, hi_b], axis=1))
+        out.append(np.stack([lo_a, hi_b, hi_a], axis=1))
     return np.concatenate(out, axis=0)
 
 
@@ -225,16 +252,40 @@ class Navigability:
                 f"scene {scene.name!r} has no floor at z = {self.floor_z:.2f} m "
                 "(no surface within max_climb_m under any grid cell)"
             )
-        clearance = np.zeros(centres.shape[0], dtype=np.float64)
-        clearance[has_floor] = self.clearance(centres[has_floor])[0]
+        fits = np.zeros(centres.shape[0], dtype=bool)
+        fits[has_floor] = self._fits(centres[has_floor])
         self.floor_height = floor.reshape(rows, cols)
         """(rows, cols) floor height per cell, NaN where there is no floor."""
-        self.clearance_m = clearance.reshape(rows, cols)
-        """(rows, cols) horizontal distance to the nearest body-band obstacle (0 off-floor)."""
-        self.navigable = (has_floor & (clearance >= self.body.radius_m)).reshape(rows, cols)
+        self.navigable = (has_floor & fits).reshape(rows, cols)
         """(rows, cols) bool: the body fits standing at the cell centre."""
         self._labels, self._n_labels = _label4(self.navigable)
         self._geodesic_cache: OrderedDict[tuple[int, int], NDArray[np.float64]] = OrderedDict()
+
+    def _fits(self, pts: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Whether the body clears the band obstacles at (N, 2) points (exact).
+
+        Distance is 1-Lipschitz: one query at the centre of a 4 x 4-cell block
+        decides every point within ``L`` of it whose answer cannot change
+        (``d - L >= r`` or ``d + L < r``); only the undecided points near
+        obstacle boundaries are queried one by one.
+        """
+        radius = self.body.radius_m
+        block = 4 * self.spec.cell_m
+        ox, oy = self.spec.origin_xy_m
+        bi = np.floor((pts[:, 0] - ox) / block).astype(np.int64)
+        bj = np.floor((pts[:, 1] - oy) / block).astype(np.int64)
+        keys, inverse = np.unique(np.stack([bi, bj], axis=1), axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        centres = np.stack(
+            [ox + (keys[:, 0] + 0.5) * block, oy + (keys[:, 1] + 0.5) * block], axis=1
+        )
+        d_block = self.clearance(centres)[0][inverse]
+        lip = np.hypot(pts[:, 0] - centres[inverse, 0], pts[:, 1] - centres[inverse, 1])
+        fits = d_block - lip >= radius
+        unsure = ~fits & (d_block + lip >= radius)
+        if unsure.any():
+            fits[unsure] = self.clearance(pts[unsure])[0] >= radius
+        return fits
 
     # ------------------------------------------------------------------ point queries
     def floor_at(self, xy: ArrayLike) -> NDArray[np.float64]:
