@@ -281,7 +281,7 @@ class Navigability:
         )
         d_block = self.clearance(centres)[0][inverse]
         lip = np.hypot(pts[:, 0] - centres[inverse, 0], pts[:, 1] - centres[inverse, 1])
-        fits = d_block - lip >= radius
+        fits: NDArray[np.bool_] = np.asarray(d_block - lip >= radius, dtype=bool)
         unsure = ~fits & (d_block + lip >= radius)
         if unsure.any():
             fits[unsure] = self.clearance(pts[unsure])[0] >= radius
