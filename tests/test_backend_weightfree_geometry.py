@@ -165,7 +165,7 @@ def test_large_goal_photo_is_downscaled_for_sift(room: SyntheticRoom) -> None:
         assert pos < 0.05 and rot < 1.0
 
 
-def _repeated_poster_case() -> tuple[list[GeometryView], np.ndarray]:
+def _repeated_poster_case() -> tuple[list[GeometryView], np.ndarray, SyntheticRoom]:
     """The same poster on two walls; keyframes only see the copy (a confident wrong pose)."""
     base = SyntheticRoom.generate(3, n_blocks=0)
     textures = dict(base.textures)
@@ -192,11 +192,11 @@ def _repeated_poster_case() -> tuple[list[GeometryView], np.ndarray]:
         views.append(GeometryView(rgb=rgb, depth_m=depth, intrinsics=k, world_from_cam=pose))
     goal_rgb, _ = room.render(goal_pose, k)
     views.append(GeometryView(rgb=goal_rgb, intrinsics=k))
-    return views, goal_pose
+    return views, goal_pose, room
 
 
 def test_photometric_check_rejects_a_repeated_object() -> None:
-    views, goal_pose = _repeated_poster_case()
+    views, goal_pose, _ = _repeated_poster_case()
     unchecked = WeightFreeGeometry(photometric_check=False).infer(views)
     # Without the check the copy gives a confident pose metres and ~180 deg away.
     assert unchecked.pose_valid[-1]  # type: ignore[index]
@@ -206,9 +206,33 @@ def test_photometric_check_rejects_a_repeated_object() -> None:
     checked = WeightFreeGeometry().infer(views)
     assert not checked.pose_valid[-1]  # type: ignore[index]
     assert "photometric check" in str(checked.extras["failure"])
-    assert float(checked.extras["photometric_ncc"]) < 0.35  # the default gate is 0.6  # type: ignore[arg-type]
+    assert float(checked.extras["photometric_ncc"]) < 0.35  # the default gate is 0.7  # type: ignore[arg-type]
     np.testing.assert_array_equal(checked.world_from_cam[-1], np.eye(4))
     assert s_conf_from_scores(checked.attention_scores, checked.feature_scores) == 0.0
+
+
+def test_competing_hypotheses_are_arbitrated_photometrically() -> None:
+    views, goal_pose, room = _repeated_poster_case()
+    # One distant keyframe sees the true poster: fewer matches than the copy's four.
+    k = CameraIntrinsics.from_hfov(*SIZE, 90.0)
+    pose = look_at([2.4, room.size_m[1] - 2.4, 1.3], [1.5, room.size_m[1], 1.2])
+    rgb, depth = room.render(pose, k)
+    extra = GeometryView(rgb=rgb, depth_m=depth, intrinsics=k, world_from_cam=pose)
+    both = [*views[:-1], extra, views[-1]]
+    # With one hypothesis the copy's larger consensus wins: a confident pose 2.5 m off.
+    single = WeightFreeGeometry(max_hypotheses=1, min_ncc=-1.0).infer(both)
+    assert pose_error(single.world_from_cam[-1], goal_pose)[0] > 1.0
+    arbitrated = WeightFreeGeometry().infer(both)
+    assert arbitrated.pose_valid[-1]  # type: ignore[index]
+    pos, rot = pose_error(arbitrated.world_from_cam[-1], goal_pose)
+    assert pos < 0.05 and rot < 1.0
+    hyps = arbitrated.extras["hypotheses"]
+    assert isinstance(hyps, list) and len(hyps) == 2
+    (big, big_ncc), (small, small_ncc) = hyps
+    assert big > small and big_ncc < 0.35 < 0.9 < small_ncc
+    assert arbitrated.extras["inliers"] == small
+    inl = np.asarray(arbitrated.extras["inliers_per_view"])
+    assert inl[4] == small and inl[:4].sum() == 0  # only the true-poster keyframe supports it
 
 
 def test_texture_poor_room_gives_no_confident_wrong_pose() -> None:
@@ -310,6 +334,8 @@ def test_bad_input(room: SyntheticRoom, backend: WeightFreeGeometry) -> None:
         {"feature_cache_size": -1},
         {"photometric_width": 8},
         {"max_image_side_px": 16},
+        {"max_hypotheses": 0},
+        {"hypothesis_min_share": 0.0},
     ],
 )
 def test_config_validation(options: dict[str, object]) -> None:

@@ -113,12 +113,18 @@ class WeightFreeGeometryConfig:
     """Keyframe width used as warp source (larger = fewer holes, slower)."""
     photometric_keyframes: int = 4
     """The check warps at most this many keyframes, those with most inliers."""
-    min_ncc: float = 0.6
+    max_hypotheses: int = 3
+    """Poses tried: RANSAC is re-run on the previous hypotheses' outliers and the
+    candidate with the best photometric agreement wins (repeated objects and tiled
+    textures support several consistent poses). 1 keeps the first RANSAC pose."""
+    hypothesis_min_share: float = 0.25
+    """A competing pose needs at least this fraction of the first pose's inliers."""
+    min_ncc: float = 0.7
     """Reject the pose when the composite NCC is below this. On the built-in scenes
-    correct registrations scored >= 0.88 and wrong poses from repeated objects or
-    repeated wall textures 0.07-0.52; lower it for real photos under strong
-    lighting changes."""
-    good_ncc: float = 0.9
+    (75 registrations) correct poses scored >= 0.79 and wrong ones from repeated
+    objects or tiled wall textures 0.07-0.68; lower it for real photographs taken
+    under other lighting than the keyframes."""
+    good_ncc: float = 0.95
     """NCC at which the photometric factor of the confidence saturates."""
     min_coverage: float = 0.08
     """Reject when the warped keyframes cover less of the goal view than this."""
@@ -157,6 +163,12 @@ class WeightFreeGeometryConfig:
             raise ConfigError("photometric_width and photometric_source_width must be >= 16")
         if self.photometric_keyframes < 1:
             raise ConfigError("photometric_keyframes must be >= 1")
+        if self.max_hypotheses < 1:
+            raise ConfigError(f"max_hypotheses must be >= 1, got {self.max_hypotheses}")
+        if not 0.0 < self.hypothesis_min_share <= 1.0:
+            raise ConfigError(
+                f"hypothesis_min_share must be in (0, 1], got {self.hypothesis_min_share}"
+            )
         if not -1.0 <= self.min_ncc < self.good_ncc <= 1.0:
             raise ConfigError(
                 f"need -1 <= min_ncc < good_ncc <= 1, got {self.min_ncc}, {self.good_ncc}"
@@ -547,16 +559,10 @@ class WeightFreeGeometry:
         timing["pnp"] = 1e3 * (time.perf_counter() - t0)
         if solution is None:
             return failed("PnP failed with every solver")
-        inl_per_view = np.bincount(src[solution.inliers], minlength=n).astype(np.int64)
-        diag.update(
-            inliers=solution.n_inliers,
-            inliers_per_view=inl_per_view,
-            reproj_error_px=solution.reproj_px,
-            pnp_method=solution.method,
-        )
         k_goal = _intrinsics_from_k(k_mat, width, height)
         diag["hfov_deg"] = k_goal.hfov_deg
         if solution.n_inliers < cfg.min_inliers:
+            self._record(diag, solution, src, n)
             return failed(
                 f"{solution.n_inliers} PnP inliers, fewer than min_inliers={cfg.min_inliers}"
             )
@@ -565,10 +571,6 @@ class WeightFreeGeometry:
         ncc_per_view = np.zeros(n)
         if cfg.photometric_check:
             t0 = time.perf_counter()
-            ranked = [k for k in np.argsort(-inl_per_view, kind="stable") if inl_per_view[k] >= 4]
-            sources = {
-                int(k): self._warp_source(views[k]) for k in ranked[: cfg.photometric_keyframes]
-            }
             tw = min(cfg.photometric_width, width)
             th = max(1, round(height * tw / width))
             goal_grey = cv2.cvtColor(np.ascontiguousarray(goal.rgb), cv2.COLOR_RGB2GRAY)
@@ -576,9 +578,29 @@ class WeightFreeGeometry:
                 cv2.resize(goal_grey, (tw, th), interpolation=cv2.INTER_AREA).astype(np.float32)
                 / 255.0
             )
-            ncc, coverage, per = photometric_scores(
-                cv2, sources, solution.cam_from_world, goal_grey, k_goal.scaled(tw, th)
-            )
+            target = k_goal.scaled(tw, th)
+            # Repeated objects and tiled wall textures give competing consistent poses;
+            # the photometric agreement arbitrates between them.
+            candidates = [solution, *self._alternatives(obj, img, k_mat, solution, reproj_px)]
+            sources: dict[int, WarpSource] = {}
+            scored = []
+            for cand in candidates:
+                cand_per_view = np.bincount(src[cand.inliers], minlength=n)
+                ranked = [
+                    int(k)
+                    for k in np.argsort(-cand_per_view, kind="stable")
+                    if cand_per_view[k] >= 4
+                ]
+                chosen = ranked[: cfg.photometric_keyframes]
+                for k in chosen:
+                    if k not in sources:
+                        sources[k] = self._warp_source(views[k])
+                ncc, coverage, per = photometric_scores(
+                    cv2, {k: sources[k] for k in chosen}, cand.cam_from_world, goal_grey, target
+                )
+                scored.append((ncc, coverage, per, cand))
+            best_i = max(range(len(scored)), key=lambda i: scored[i][0])
+            ncc, coverage, per, solution = scored[best_i]
             for k, value in per.items():
                 ncc_per_view[k] = value
             timing["photometric"] = 1e3 * (time.perf_counter() - t0)
@@ -586,15 +608,21 @@ class WeightFreeGeometry:
                 photometric_ncc=ncc,
                 photometric_coverage=coverage,
                 photometric_ncc_per_view=ncc_per_view,
+                hypotheses=[(c.n_inliers, round(v, 4)) for v, _, _, c in scored],
             )
+            self._record(diag, solution, src, n)
             if coverage < cfg.min_coverage:
                 return failed(
-                    f"photometric check: warped keyframes cover {coverage:.2f} of the goal view (< {cfg.min_coverage})"
+                    f"photometric check: warped keyframes cover {coverage:.2f} of the goal view "
+                    f"(< {cfg.min_coverage})"
                 )
             if ncc < cfg.min_ncc:
                 return failed(f"photometric check: NCC {ncc:.2f} < min_ncc={cfg.min_ncc}")
             # Eq. 7-8 input: the photometric agreement scales the confidence in [0.5, 1].
             photo_factor = 0.5 + 0.5 * min(1.0, (ncc - cfg.min_ncc) / (cfg.good_ncc - cfg.min_ncc))
+        else:
+            self._record(diag, solution, src, n)
+        inl_per_view = np.asarray(diag["inliers_per_view"], np.int64)
         inlier_factor = min(1.0, solution.n_inliers / (3.0 * cfg.min_inliers))
         confidence = inlier_factor * photo_factor
         diag["confidence"] = confidence
@@ -610,6 +638,59 @@ class WeightFreeGeometry:
             diag,
             ncc=float(ncc_value) if isinstance(ncc_value, float) else 1.0,
         )
+
+    @staticmethod
+    def _record(
+        diag: dict[str, object], solution: PnPSolution, src: NDArray[np.intp], n: int
+    ) -> None:
+        diag.update(
+            inliers=solution.n_inliers,
+            inliers_per_view=np.bincount(src[solution.inliers], minlength=n).astype(np.int64),
+            reproj_error_px=solution.reproj_px,
+            pnp_method=solution.method,
+        )
+
+    def _alternatives(
+        self,
+        obj: NDArray[np.float64],
+        img: NDArray[np.float64],
+        k: NDArray[np.float64],
+        first: PnPSolution,
+        reproj_px: float,
+    ) -> list[PnPSolution]:
+        """Competing poses supported by the first solution's outliers (RANSAC on the rest)."""
+        cfg = self.config
+        out: list[PnPSolution] = []
+        remaining = ~first.inliers
+        floor = max(cfg.min_inliers, cfg.hypothesis_min_share * first.n_inliers)
+        for _ in range(cfg.max_hypotheses - 1):
+            if remaining.sum() < floor:
+                break
+            idx = np.flatnonzero(remaining)
+            sub = solve_pnp_ransac(
+                self._cv2,
+                obj[idx],
+                img[idx],
+                k,
+                reproj_px=reproj_px,
+                iterations=cfg.ransac_iterations,
+                confidence=cfg.ransac_confidence,
+            )
+            if sub is None or sub.n_inliers < floor:
+                break
+            mask = np.zeros_like(remaining)
+            mask[idx[sub.inliers]] = True
+            cand = refine_pose(
+                self._cv2,
+                obj,
+                img,
+                k,
+                PnPSolution(sub.cam_from_world, mask, sub.reproj_px, sub.method),
+                reproj_px=reproj_px,
+            )
+            remaining &= ~cand.inliers
+            out.append(cand)
+        return out
 
     def _solve(
         self,
