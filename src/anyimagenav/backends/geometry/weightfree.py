@@ -16,7 +16,13 @@ intrinsics and odometry pose, so the goal camera is a PnP problem:
 5. A photometric self-check warps the supporting keyframes into the goal view
    with the estimated pose and their depth and correlates them with the goal
    image (zero-mean NCC): a confident but wrong pose (repeated objects,
-   texture-poor walls) warps the wrong pixels and is rejected.
+   texture-poor walls) warps the wrong pixels and is rejected. Repeated
+   structure supports several consistent poses, so RANSAC is re-run on the
+   outliers (up to ``max_hypotheses``) and the photometrically best pose wins.
+6. Inlier gate (``min_inliers``, 12) and NCC gate (``min_ncc``).
+
+Everything is deterministic: OpenCV's RANSAC uses a fixed internal seed, and
+the SIFT cache is keyed by pixel content.
 
 Measured on synthetic textured rooms (DESIGN.md section 4): goals 0.5-3 m and
 up to 60 deg from the nearest of 6 keyframes registered with median error
