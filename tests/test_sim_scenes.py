@@ -297,3 +297,61 @@ def test_block_prefilter_matches_exact_clearance(apartment):
     pts = nav.spec.cell_to_world(np.stack([rows, cols], 1))
     exact = nav.clearance(pts)[0] >= nav.body.radius_m
     np.testing.assert_array_equal(nav.navigable[rows, cols], exact)
+
+
+def _render_quadrants(scene, cells):
+    r = RaycastRenderer(scene)
+    rgb, _, _ = r.render(
+        camera_world_from_cam([0, 0, 1], 0.0), CameraIntrinsics.from_hfov(64, 64, 90), mipmap=False
+    )
+    return [rgb[i, j] for i, j in cells]
+
+
+def test_obj_texture_orientation(tmp_path):
+    cv2 = pytest.importorskip("cv2")
+    cv2.imwrite(str(tmp_path / "tex.png"), quadrant_texture()[..., ::-1])
+    (tmp_path / "m.mtl").write_text("newmtl m\nKd 1 1 1\nmap_Kd tex.png\n")
+    # OBJ texture coordinates have v up: the quad's top-left corner gets (0, 1).
+    (tmp_path / "q.obj").write_text(
+        "mtllib m.mtl\n"
+        "v 2 1 2\nv 2 -1 2\nv 2 -1 0\nv 2 1 0\n"
+        "v -3 -3 0\nv 3 -3 0\nv 3 3 0\nv -3 3 0\n"
+        "vt 0 1\nvt 1 1\nvt 1 0\nvt 0 0\n"
+        "usemtl m\nf 1/1 2/2 3/3\nf 1/1 3/3 4/4\nf 5/4 6/4 7/4\nf 5/4 7/4 8/4\n"
+    )
+    scene = load_scene(tmp_path / "q.obj", use_cache=False)
+    tl, tr, bl, br = _render_quadrants(scene, [(24, 24), (24, 40), (40, 24), (40, 40)])
+    assert tl.argmax() == 0 and tl[1] == 0
+    assert tr.argmax() == 1 and tr[0] == 0
+    assert bl.argmax() == 2
+    assert br[0] > 100 and br[1] > 100 and br[2] == 0
+
+
+def test_ply_vertex_colours_are_interpolated(tmp_path):
+    o3d = pytest.importorskip("open3d")
+    m = o3d.geometry.TriangleMesh()
+    m.vertices = o3d.utility.Vector3dVector(
+        np.array(
+            [
+                [2, 1, 2],
+                [2, -1, 2],
+                [2, -1, 0],
+                [2, 1, 0],
+                [-3, -3, 0],
+                [3, -3, 0],
+                [3, 3, 0],
+                [-3, 3, 0],
+            ],
+            float,
+        )
+    )
+    m.triangles = o3d.utility.Vector3iVector(np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]]))
+    m.vertex_colors = o3d.utility.Vector3dVector(
+        np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0]] + [[0.5, 0.5, 0.5]] * 4, float)
+    )
+    o3d.io.write_triangle_mesh(str(tmp_path / "v.ply"), m)
+    scene = load_scene(tmp_path / "v.ply", use_cache=False)
+    assert scene.vertex_colors is not None and scene.floor_z == pytest.approx(0.0)
+    tl, tr, bl, br = _render_quadrants(scene, [(17, 17), (17, 46), (46, 17), (46, 46)])
+    assert tl.argmax() == 0 and tr.argmax() == 1 and br.argmax() == 2  # red, green, blue corners
+    assert bl[0] > 150 and bl[1] > 150 and bl[2] < 30  # yellow corner

@@ -136,15 +136,20 @@ def _load_uncached(
     offset = 0
     if suffix == ".ply":
         mesh = o3d.io.read_triangle_mesh(str(p))
-        meshes: list[tuple[Any, Any]] = [(mesh, None)]
+        meshes: list[tuple[Any, Any, int]] = [(mesh, None, -1)]
     else:
         model = o3d.io.read_triangle_model(str(p))
         meshes = [
-            (mi.mesh, model.materials[mi.material_idx] if model.materials else None)
+            (
+                mi.mesh,
+                model.materials[mi.material_idx] if model.materials else None,
+                int(mi.material_idx),
+            )
             for mi in model.meshes
         ]
+    # Meshes sharing a material share its texture (keyed by material index).
     tex_cache: dict[int, int] = {}
-    for mesh, mat in meshes:
+    for mesh, mat, mat_idx in meshes:
         v = np.asarray(mesh.vertices, dtype=np.float64)
         f = np.asarray(mesh.triangles, dtype=np.int64)
         if f.shape[0] == 0:
@@ -164,12 +169,11 @@ def _load_uncached(
             img = getattr(mat, "albedo_img", None)
             arr = np.asarray(img) if img is not None else None
             if arr is not None and arr.ndim >= 2 and arr.size > 0 and tuv.shape[0] == 3 * n:
-                ident = id(img)
-                if ident not in tex_cache:
+                if mat_idx not in tex_cache:
                     size = _pow2_at_most(max(arr.shape[:2]), max_tex)
                     textures.append(to_square_pow2(arr, size))
-                    tex_cache[ident] = len(textures) - 1
-                tid = tex_cache[ident]
+                    tex_cache[mat_idx] = len(textures) - 1
+                tid = tex_cache[mat_idx]
         if tuv.shape[0] != 3 * n:
             tuv = np.zeros((3 * n, 2), dtype=np.float32)
         verts.append(v)
