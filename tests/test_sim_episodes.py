@@ -370,3 +370,15 @@ def test_habitat_reader_rejects_bad_files(tmp_path):
     )
     with pytest.raises(DegenerateInputError):
         read_habitat_episodes(bad)
+
+
+def test_saved_files_validate_against_the_published_schema(imagenav, instance, tmp_path):
+    jsonschema = pytest.importorskip("jsonschema")
+    from anyimagenav.sim import EPISODE_SCHEMA
+
+    path = save_episodes(imagenav + instance, tmp_path / "eps.json")
+    jsonschema.validate(json.loads(path.read_text()), EPISODE_SCHEMA)
+    broken = json.loads(path.read_text())
+    del broken["episodes"][0]["goal_camera"]
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(broken, EPISODE_SCHEMA)

@@ -6,10 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from anyimagenav.actions import DiscreteAction as A
 from anyimagenav.actions import MoveBy
 from anyimagenav.errors import ConfigError, DegenerateInputError
+from anyimagenav.geometry import camera_yaw_pitch
 from anyimagenav.sim import (
     AgentBodyConfig,
     MeshSimulator,
@@ -17,6 +20,7 @@ from anyimagenav.sim import (
     ProceduralSceneConfig,
     SensorConfig,
     SimConfig,
+    camera_world_from_cam,
     move_body,
     navigability_for,
 )
@@ -215,3 +219,20 @@ def test_config_validation():
         SimConfig(sensor=SensorConfig(pitch_deg=70.0), max_pitch_deg=60.0)
     with pytest.raises(ConfigError):
         MoveBy(forward_m=math.nan)
+
+
+@given(
+    st.floats(-math.pi, math.pi),
+    st.floats(-1.5, 1.5),
+    st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(0, 3)),
+)
+def test_camera_pose_is_rigid_and_has_the_requested_yaw_and_pitch(yaw, pitch, pos):
+    pose = camera_world_from_cam(pos, yaw, pitch)
+    r = pose[:3, :3]
+    np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
+    assert np.linalg.det(r) == pytest.approx(1.0)
+    y, p = camera_yaw_pitch(pose)
+    assert math.cos(y - yaw) == pytest.approx(1.0, abs=1e-9)
+    assert p == pytest.approx(pitch, abs=1e-9)
+    assert r[2, 0] == pytest.approx(0.0, abs=1e-12)  # image x stays horizontal
+    assert r[2, 1] <= 1e-12  # image y points down (or horizontal at +-90 deg pitch)
