@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from anyimagenav.backends.base import GeometryBackend, GeometryView
 from anyimagenav.backends.geometry import _pnp
@@ -14,7 +16,7 @@ from anyimagenav.backends.geometry.weightfree import (
     WeightFreeGeometryConfig,
 )
 from anyimagenav.errors import BackendError, ConfigError, ShapeError
-from anyimagenav.geometry import look_at
+from anyimagenav.geometry import look_at, make_pose, rot_x, rot_z
 from anyimagenav.localization.verifier import s_conf_from_scores
 from anyimagenav.testing import (
     GeometryCase,
@@ -497,3 +499,27 @@ def test_builtin_scene_registration_and_another_room() -> None:
     assert len(s_correct) >= 0.6 * n
     assert max(s_other) == 0.0
     assert min(s_correct) > TAU
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.floats(-math.pi, math.pi),
+    st.floats(-1.0, 1.0),
+    st.lists(st.floats(-10, 10), min_size=3, max_size=3),
+)
+def test_blas_free_transform_matches_matrix_product(
+    yaw: float, tilt: float, t: list[float]
+) -> None:
+    pose = make_pose(rot_z(yaw) @ rot_x(tilt), t)
+    pts = np.random.default_rng(0).uniform(-5, 5, (50, 3))
+    expected = pts @ pose[:3, :3].T + pose[:3, 3]
+    np.testing.assert_allclose(_pnp.transform_points_blas_free(pose, pts), expected, atol=1e-12)
+
+
+def test_zbuffer_keeps_the_nearest_surface() -> None:
+    lin = np.array([3, 3, 1, 3, 0])
+    z = np.array([2.0, 0.5, 1.0, 0.7, 4.0])
+    val = np.array([0.1, 0.2, 0.3, 0.4, 0.5], np.float32)
+    img, mask = _pnp._zbuffer(lin, z, val, 5)
+    np.testing.assert_array_equal(mask, [True, True, False, True, False])
+    np.testing.assert_allclose(img, [0.5, 0.3, 0.0, 0.2, 0.0])
