@@ -553,11 +553,11 @@ class ProceduralScene(Scene):
             raise ConfigError("config must be a ProceduralSceneConfig")
         self.config = cfg
         self.seed = int(seed)
-        photos, photo_names = tx.load_photos(cfg.photo_size) if cfg.use_photos else ([], [])
+        photos = tx.PhotoSource(cfg.photo_size) if cfg.use_photos else None
         last_reason = ""
         for attempt in range(cfg.max_attempts):
             rng = np.random.default_rng([self.seed, attempt, 0xA11])
-            built = _generate(rng, cfg, photos, photo_names)
+            built = _generate(rng, cfg, photos)
             super().__init__(
                 vertices=built.vertices,
                 triangles=built.triangles,
@@ -603,8 +603,7 @@ def _rooms_connected(scene: Scene) -> tuple[bool, str]:
 def _generate(
     rng: np.random.Generator,
     cfg: ProceduralSceneConfig,
-    photos: list[NDArray[np.uint8]],
-    photo_names: list[str],
+    photos: tx.PhotoSource | None,
 ) -> Scene:
     width = rng.uniform(*cfg.width_range_m)
     depth = rng.uniform(*cfg.depth_range_m)
@@ -750,28 +749,36 @@ def _generate(
         wall.a + _unit(wall.b - wall.a) * wall.door_t for wall in walls if wall.door_t is not None
     ]
     placed: list[tuple[NDArray[np.float64], float]] = []  # (centre, radius) of placed footprints
-    photo_order = list(rng.permutation(len(photos))) if photos else []
-    n_pictures = 0
+    names = photos.names if photos is not None else ()
+    # Each photograph is used at most once per scene (repeats confuse matching).
+    queue = [names[int(k)] for k in rng.permutation(len(names))]
+    used_photos = 0
     for room in rooms:
         _furnish_room(mb, rng, cfg, room, doors, placed, furn_tex, wood_tex)
         n_posters = int(rng.integers(cfg.posters_per_room[0], cfg.posters_per_room[1] + 1))
         for _ in range(n_posters):
-            if photo_order and n_pictures < len(photo_order):
-                img = photos[int(photo_order[n_pictures])]
-                label = photo_names[int(photo_order[n_pictures])]
-            else:
+            img, label = None, "procedural"
+            while queue and img is None and photos is not None:
+                label = queue.pop(0)
+                img = photos.get(label)
+            if img is None:
+                label = "procedural"
                 img = tx.procedural_photo(
                     cfg.photo_size, np.random.default_rng(rng.integers(0, 2**63))
                 )
-                label = "procedural"
             if _place_poster(mb, rng, cfg, room, doors, placed, img, label):
-                n_pictures += 1
+                used_photos += label != "procedural"
+            elif label != "procedural":
+                queue.insert(0, label)  # not placed: offer it to the next poster
 
     info = {
         "rooms": [r.tolist() for r in rooms],
         "outline": outline.tolist(),
         "doors": [d.tolist() for d in doors],
-        "photos": "skimage.data" if photos else "procedural (scikit-image not installed)",
+        "photos": "skimage.data"
+        if photos is not None and photos.available
+        else "procedural (scikit-image not installed or use_photos=False)",
+        "n_photos": int(used_photos),
     }
     return mb.build(info=info)
 

@@ -28,6 +28,7 @@ from anyimagenav.errors import ConfigError, ShapeError
 
 __all__ = [
     "PHOTO_NAMES",
+    "PhotoSource",
     "TextureAtlas",
     "brick_texture",
     "fabric_texture",
@@ -292,6 +293,45 @@ def load_photos(size: int) -> tuple[list[NDArray[np.uint8]], list[str]]:
         images.append(to_square_pow2(img, size))
         names.append(name)
     return images, names
+
+
+class PhotoSource:
+    """Loads ``skimage.data`` photographs on demand (each at most once) as textures.
+
+    Args:
+        size: Side of the square textures (a power of two).
+    """
+
+    def __init__(self, size: int) -> None:
+        _check_size(size)
+        self.size = size
+        self._cache: dict[str, NDArray[np.uint8] | None] = {}
+        self.available = is_available("skimage.data")
+        if not self.available:
+            logger.warning(
+                "scikit-image is not installed: posters use procedural pictures instead of "
+                "real photographs (install them with: pip install 'anyimagenav[scenes]')"
+            )
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Names that may be loaded (empty without scikit-image)."""
+        return PHOTO_NAMES if self.available else ()
+
+    def get(self, name: str) -> NDArray[np.uint8] | None:
+        """The photo as a (size, size, 3) texture, or None if it cannot be loaded here."""
+        if name not in self._cache:
+            img: NDArray[np.uint8] | None = None
+            if self.available:
+                data = require("skimage.data", extra="scenes", purpose="poster photographs")
+                loader = getattr(data, name, None)
+                if loader is not None:
+                    try:
+                        img = to_square_pow2(loader(), self.size)
+                    except (OSError, ImportError, ValueError):
+                        img = None  # a file this scikit-image version would download
+            self._cache[name] = img
+        return self._cache[name]
 
 
 @dataclass(frozen=True, eq=False)
