@@ -7,14 +7,16 @@ The trajectory is recorded first (the agent explores a synthetic apartment
 with the fast pipeline), then both pipelines replay the same observations.
 Map updates are shared (the same code in both); what differs is the planning
 side: the fast pipeline crops the agent's distance field to the explored
-area's bounding box and plans on a start/target window, the baseline marches
-and transforms the whole map every step. Path lengths are compared for the
+area's bounding box (on 2x coarser cells) and plans inside the ellipse that the
+frontier's geodesic distance bounds, the baseline marches and transforms the
+whole map every step. Path lengths are compared for the
 same target on the same map.
 
 Run:  python benchmarks/bench_planning.py [--steps 80] [--profile]
 The final line is one JSON object with the keys ``step_median_ms``,
 ``step_p90_ms``, ``baseline_median_ms``, ``baseline_p90_ms``, ``speedup``,
-``path_length_ratio``.
+``path_length_ratio`` (wall clock), plus ``cpu_*`` twins from the process CPU
+clock, which is the meaningful figure on a shared, oversubscribed machine.
 """
 
 from __future__ import annotations
@@ -139,7 +141,11 @@ class Pipeline:
             target = choice.frontier.waypoint_xy
         if target is None:
             return None, None
-        return self.planner.plan(obst, spec, xy, yaw, target), target
+        # The fast pipeline passes the frontier's geodesic D as a search bound.
+        hint = None
+        if not self.naive and choice.frontier is not None and target_override is None:
+            hint = choice.frontier.distance_m
+        return self.planner.plan(obst, spec, xy, yaw, target, geodesic_hint_m=hint), target
 
 
 def main() -> None:
@@ -187,25 +193,28 @@ def main() -> None:
     occ, rel = OccupancyMap(occ_cfg), RelevanceMap()
     fast, naive = Pipeline(naive=False), Pipeline(naive=True)
     t_fast, t_naive, ratios = [], [], []
+    c_fast, c_naive = [], []
     prof = cProfile.Profile() if args.profile else None
     for obs, relevance, fxy, fyaw in frames:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         occ.update(obs)
         rel.update(obs, relevance, occupancy=occ)
         _ = occ.traversable
-        t_upd = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t_upd, c_upd = time.perf_counter() - t0, time.process_time() - c0
+        t0, c0 = time.perf_counter(), time.process_time()
         if prof is not None:
             prof.enable()
         res_f, target = fast.step(occ, rel, fxy, fyaw)
         if prof is not None:
             prof.disable()
-        t_f = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t_f, c_f = time.perf_counter() - t0, time.process_time() - c0
+        t0, c0 = time.perf_counter(), time.process_time()
         res_n, _ = naive.step(occ, rel, fxy, fyaw, target_override=target)
-        t_n = time.perf_counter() - t0
+        t_n, c_n = time.perf_counter() - t0, time.process_time() - c0
         t_fast.append((t_upd + t_f) * 1e3)
         t_naive.append((t_upd + t_n) * 1e3)
+        c_fast.append((c_upd + c_f) * 1e3)
+        c_naive.append((c_upd + c_n) * 1e3)
         if res_f is not None and res_n is not None and res_f.ok and res_n.ok:
             lf, ln = path_length(res_f), path_length(res_n)
             if ln > 0.3:
@@ -221,6 +230,12 @@ def main() -> None:
         "baseline_p90_ms": round(float(np.percentile(tn, 90)), 2),
         "speedup": round(float(np.median(tn) / np.median(tf)), 2),
         "path_length_ratio": round(float(np.median(ratios)), 4) if ratios else None,
+        # Process CPU time: the honest figure on a shared, oversubscribed machine
+        # (the code is single-threaded, so it is what the wall time is when idle).
+        "cpu_step_median_ms": round(float(np.median(c_fast)), 2),
+        "cpu_step_p90_ms": round(float(np.percentile(c_fast, 90)), 2),
+        "cpu_baseline_median_ms": round(float(np.median(c_naive)), 2),
+        "cpu_speedup": round(float(np.median(c_naive) / np.median(c_fast)), 2),
     }
     print(f"fast  : median {out['step_median_ms']} ms, p90 {out['step_p90_ms']} ms per step")
     print(

@@ -324,3 +324,27 @@ def test_occupancy_traversable_uses_the_planner_clearance_convention() -> None:
         obst = rng.random((40, 50)) < 0.03
         trav = traversable_from_obstacles(obst, radius / CELL)
         np.testing.assert_array_equal(trav, (clearance_m(obst, CELL) >= radius) & ~obst)
+
+
+def test_geodesic_hint_restricts_the_search_without_changing_the_plan() -> None:
+    obst, spec = empty(12.0, 12.0)
+    fill_box(obst, spec, 5.4, 5.6, 4.5, 7.5)  # a wall to walk around
+    start, target = np.array([3.0, 6.0]), np.array([8.0, 6.2])
+    planner = SafeFMMPlanner()
+    ref = planner.plan(obst, spec, start, 0.0, target)
+    d = planner.distance_from(obst, spec, start)
+    hint = float(d[tuple(spec.world_to_cell(target))])
+    fast = planner.plan(obst, spec, start, 0.0, target, geodesic_hint_m=hint)
+    assert fast.ok and fast.diagnostics["ellipse"] == 1.0
+    assert fast.diagnostics["domain_cells"] < 0.6 * ref.diagnostics["domain_cells"]
+    np.testing.assert_allclose(fast.waypoint_xy, ref.waypoint_xy)
+    assert fast.cost_m == pytest.approx(ref.cost_m, rel=1e-9)
+    # A hint far too small (the straight line through the wall): retried on the full map.
+    obst, spec = gap_map()
+    start, target = np.array([1.5, 1.0]), np.array([4.5, 1.0])
+    ref = planner.plan(obst, spec, start, 0.0, target)
+    short = planner.plan(obst, spec, start, 0.0, target, geodesic_hint_m=1.0)
+    assert short.ok and short.diagnostics["ellipse"] == 0.0
+    assert short.cost_m == pytest.approx(ref.cost_m, rel=1e-9)
+    # Non-finite hints are ignored.
+    assert planner.plan(obst, spec, start, 0.0, target, geodesic_hint_m=math.inf).ok

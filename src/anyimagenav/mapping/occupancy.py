@@ -125,6 +125,8 @@ class OccupancyMap:
         self._hits = np.zeros(shape, dtype=np.int32)
         self._explored = np.zeros(shape, dtype=bool)
         self._blocked = np.zeros(shape, dtype=bool)  # obstacles dilated by the agent radius
+        self._obst = np.zeros(shape, dtype=bool)  # hits >= min_obstacle_hits
+        self._traversable: NDArray[np.bool_] | None = None  # cache of ~blocked
         self.last_camera_xy: NDArray[np.float64] | None = None
         """World (x, y) of the camera at the last update."""
 
@@ -143,8 +145,8 @@ class OccupancyMap:
 
     @property
     def obstacles(self) -> NDArray[np.bool_]:
-        """(rows, cols) bool: cells seen to hold an obstacle."""
-        return self._hits >= self.config.min_obstacle_hits
+        """(rows, cols) bool: cells seen to hold an obstacle (a read-only view)."""
+        return _readonly(self._obst)
 
     @property
     def explored(self) -> NDArray[np.bool_]:
@@ -161,7 +163,9 @@ class OccupancyMap:
         """(rows, cols) bool: not within ``agent_radius_m`` of an obstacle (unknown = free)."""
         # Obstacles are only ever added, so the dilation is kept up to date
         # incrementally around new obstacle cells (see update()).
-        return ~self._blocked
+        if self._traversable is None:
+            self._traversable = _readonly(~self._blocked)
+        return self._traversable
 
     @property
     def known_free(self) -> NDArray[np.bool_]:
@@ -190,11 +194,14 @@ class OccupancyMap:
             self._hits = np.zeros(new.shape, dtype=np.int32)
             self._explored = np.zeros(new.shape, dtype=bool)
             self._blocked = np.zeros(new.shape, dtype=bool)
+            self._obst = np.zeros(new.shape, dtype=bool)
         else:
             self._hits = embed(self._hits, old, new, 0)  # type: ignore[assignment]
             self._explored = embed(self._explored, old, new, False)  # type: ignore[assignment]
             self._blocked = embed(self._blocked, old, new, False)  # type: ignore[assignment]
+            self._obst = embed(self._obst, old, new, False)  # type: ignore[assignment]
         self._spec = new
+        self._traversable = None
 
     def update(self, observation: Observation) -> None:
         """Fuse one RGB-D frame: obstacles, explored sweep, then invalidate traversable.
@@ -237,7 +244,9 @@ class OccupancyMap:
             self._hits[rr, cc] += flat[1].astype(np.int32)
             new = ~before & (self._hits[rr, cc] >= cfg.min_obstacle_hits)
             if new.any():
+                self._obst[rr[new], cc[new]] = True
                 self._dilate_new(rr[new], cc[new])
+                self._traversable = None
 
         # Explored sweep: one ray per image column, range = farthest valid point's
         # horizontal distance in that column (capped), shadowed by obstacle cells.
@@ -291,6 +300,12 @@ class OccupancyMap:
         if mask is not None:
             (r0, r1, c0, c1), m = mask
             self._explored[r0:r1, c0:c1] |= m
+
+
+def _readonly(arr: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    view: NDArray[np.bool_] = arr.view()
+    view.flags.writeable = False
+    return view
 
 
 def sweep_explored(

@@ -189,7 +189,7 @@ def project_relevance(
             z-depth; ``"radial"`` compares the radial distance (see module docstring).
 
     Returns:
-        A :class:`ProjectedCone` on the window of cells within ``max(d)`` of the camera.
+        A :class:`ProjectedCone` on the bounding box of the field-of-view sector.
     """
     s = np.asarray(ray_values, dtype=np.float64)
     d = np.asarray(column_depth_m, dtype=np.float64)
@@ -202,10 +202,18 @@ def project_relevance(
     yaw, _ = camera_yaw_pitch(world_from_cam)
     cam = world_from_cam[:2, 3]
     reach = float(d.max(initial=0.0))
-    r_cam = spec.world_to_cell(cam)
-    n = math.ceil(reach / spec.cell_m) + 1
-    r0, r1 = max(0, int(r_cam[0]) - n), min(spec.rows, int(r_cam[0]) + n + 1)
-    c0, c1 = max(0, int(r_cam[1]) - n), min(spec.cols, int(r_cam[1]) + n + 1)
+    # Window: the bounding box of the field-of-view sector (radius = the farthest
+    # reach along a ray, forward * sec(half hfov)), sampled finely along its arc.
+    hfov = math.radians(intrinsics.hfov_deg)
+    radius = reach / max(math.cos(hfov / 2.0), 1e-6) if truncation == "forward" else reach
+    ang = yaw + np.linspace(-hfov / 2.0, hfov / 2.0, 33)
+    px = np.concatenate([[cam[0]], cam[0] + radius * np.cos(ang)])
+    py = np.concatenate([[cam[1]], cam[1] + radius * np.sin(ang)])
+    ox0, oy0 = spec.origin_xy_m
+    c0 = max(0, math.floor((px.min() - ox0) / spec.cell_m) - 1)
+    c1 = min(spec.cols, math.floor((px.max() - ox0) / spec.cell_m) + 2)
+    r0 = max(0, math.floor((py.min() - oy0) / spec.cell_m) - 1)
+    r1 = min(spec.rows, math.floor((py.max() - oy0) / spec.cell_m) + 2)
     shape = (max(0, r1 - r0), max(0, c1 - c0))
     zeros = np.zeros(shape)
     if reach <= 0 or shape[0] == 0 or shape[1] == 0:
@@ -225,7 +233,6 @@ def project_relevance(
     in_img = in_front & (u >= 0) & (u < intrinsics.width)
     col = np.clip(col, 0, n_cols - 1)
     phi = np.arctan2(lat, safe_f)
-    hfov = math.radians(intrinsics.hfov_deg)
     m = cone_mask(phi, hfov)
     dist = fwd if truncation == "forward" else np.hypot(dx, dy)
     visible = in_img & (np.abs(phi) <= hfov / 2.0) & (dist <= d[col]) & (d[col] > 0)

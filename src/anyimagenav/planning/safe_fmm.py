@@ -81,7 +81,7 @@ class SafeFMMPlannerConfig:
     """The agent's turn increment; it moves forward when within half of it of the waypoint."""
     require_progress: bool = True
     """Only candidates closer (geodesically) to the goal than the agent compete in Eq. 6."""
-    window_margin_m: float | None = 3.0
+    window_margin_m: float | None = 2.0
     """Plan on the start/target bounding box grown by this (None: always the full map)."""
     narrow_band_factor: float | None = 1.5
     """First try marching only ``factor * euclidean + step + 2 m`` from the goal (None: no limit)."""
@@ -260,6 +260,7 @@ class SafeFMMPlanner:
         target_xy: ArrayLike,
         *,
         grid_kind: GridKind = "obstacles",
+        geodesic_hint_m: float | None = None,
     ) -> PlanResult:
         """Plan one step from ``start_xy`` toward ``target_xy`` (Eq. 6).
 
@@ -272,6 +273,12 @@ class SafeFMMPlanner:
             start_yaw_rad: Agent heading, counter-clockwise from +X.
             target_xy: (2,) target world (x, y) in metres.
             grid_kind: What ``grid`` holds.
+            geodesic_hint_m: An estimate of the start-target geodesic distance, e.g.
+                the frontier's ``distance_m`` from :meth:`distance_from`. Every path
+                no longer than ``L = hint + max(1 m, 10 %)`` lies in the ellipse
+                ``|c - start| + |c - target| <= L``, so the first attempt marches
+                only there (typically 5-10x fewer cells); a failed attempt is
+                retried on the full map. Non-finite hints are ignored.
 
         Returns:
             A :class:`PlanResult`; never None, never an exception for an unreachable target.
@@ -288,8 +295,20 @@ class SafeFMMPlanner:
         )
         if obstacles[start_rc[0], start_rc[1]]:
             return _failure(PlanStatus.START_OCCUPIED, start, start_yaw_rad, "start is an obstacle")
+        hint = None
+        if geodesic_hint_m is not None and math.isfinite(geodesic_hint_m) and geodesic_hint_m >= 0:
+            hint = float(geodesic_hint_m)
         result = self._plan_window(
-            obstacles, spec, start, start_yaw_rad, start_rc, target_rc, grid_kind, t0, full=False
+            obstacles,
+            spec,
+            start,
+            start_yaw_rad,
+            start_rc,
+            target_rc,
+            grid_kind,
+            t0,
+            full=False,
+            hint=hint,
         )
         limited = result.diagnostics.get("windowed") or result.diagnostics.get("narrow_band")
         if result.status in (PlanStatus.NO_VALID_PATH, PlanStatus.START_OCCUPIED) and limited:
@@ -321,12 +340,27 @@ class SafeFMMPlanner:
         t0: float,
         *,
         full: bool,
+        hint: float | None = None,
     ) -> PlanResult:
         cfg = self.config
         cell = spec.cell_m
         windowed = False
         r0, r1, c0, c1 = 0, spec.rows, 0, spec.cols
-        if not full and cfg.window_margin_m is not None:
+        ellipse_len = None
+        if not full and hint is not None:
+            # Focal distance from the goal region's edge: the path ends there.
+            foc = float(np.hypot(*(start_rc - target_rc))) * cell
+            ellipse_len = max(hint, foc) + max(1.0, 0.1 * hint) + cfg.goal_radius_m
+            a = ellipse_len / 2.0
+            pad = math.ceil((a - foc / 2.0 + cfg.safe_radius_m) / cell) + 1
+            half_b = math.ceil(math.sqrt(max(a * a - foc * foc / 4.0, 0.0)) / cell)
+            pad = max(pad, half_b + math.ceil(cfg.safe_radius_m / cell) + 1)
+            r0 = max(0, int(min(start_rc[0], target_rc[0])) - pad)
+            r1 = min(spec.rows, int(max(start_rc[0], target_rc[0])) + pad + 1)
+            c0 = max(0, int(min(start_rc[1], target_rc[1])) - pad)
+            c1 = min(spec.cols, int(max(start_rc[1], target_rc[1])) + pad + 1)
+            windowed = (r1 - r0, c1 - c0) != spec.shape
+        elif not full and cfg.window_margin_m is not None:
             pad = (
                 math.ceil((cfg.window_margin_m + cfg.safe_radius_m + cfg.goal_radius_m) / cell) + 1
             )
@@ -342,6 +376,12 @@ class SafeFMMPlanner:
 
         clear = self._clearance(obst, cell, grid_kind)
         safe = (clear >= cfg.agent_radius_m) & ~obst
+        if ellipse_len is not None:
+            rr = np.arange(wspec.rows)[:, None]
+            cc = np.arange(wspec.cols)[None, :]
+            d_s = np.hypot(rr - s_rc[0], cc - s_rc[1])
+            d_g = np.hypot(rr - g_rc[0], cc - g_rc[1])
+            safe &= (d_s + d_g) * cell <= ellipse_len
         goal = _disk_cells(wspec.shape, g_rc, cfg.goal_radius_m / cell) & safe
         if not goal.any():
             return _failure(
@@ -352,7 +392,9 @@ class SafeFMMPlanner:
                 f"{cfg.agent_radius_m} m clearance",
             )
         narrow = None
-        if not full and cfg.narrow_band_factor is not None:
+        if ellipse_len is not None:
+            narrow = ellipse_len
+        elif not full and cfg.narrow_band_factor is not None:
             # March only as far as a path to the start plausibly needs; the
             # full retry in plan() covers longer detours.
             euclid = float(np.hypot(*(s_rc - g_rc))) * cell
@@ -410,6 +452,8 @@ class SafeFMMPlanner:
         diag = dict(result.diagnostics)
         diag["windowed"] = float(windowed)
         diag["narrow_band"] = float(narrow is not None)
+        diag["ellipse"] = float(ellipse_len is not None)
+        diag["domain_cells"] = float(safe.sum())
         diag["window_cells"] = float(wspec.rows * wspec.cols)
         return dataclasses.replace(result, diagnostics=diag)
 
