@@ -236,3 +236,27 @@ def test_camera_pose_is_rigid_and_has_the_requested_yaw_and_pitch(yaw, pitch, po
     assert p == pytest.approx(pitch, abs=1e-9)
     assert r[2, 0] == pytest.approx(0.0, abs=1e-12)  # image x stays horizontal
     assert r[2, 1] <= 1e-12  # image y points down (or horizontal at +-90 deg pitch)
+
+
+def test_start_height_above_the_floor_snaps_to_the_floor(sim):
+    # Habitat navmesh points float ~0.15 m above the mesh floor.
+    sim.reset_to([0.0, 0.0, 0.15], 0.0)
+    assert sim.state.position_xyz[2] == pytest.approx(0.0, abs=1e-5)
+    with pytest.raises(DegenerateInputError, match="no floor"):
+        sim.reset_to([0.0, 0.0, 1.5], 0.0)  # 1.5 m up: no floor within reach
+
+
+def test_second_storey_gets_its_own_navigability():
+    from anyimagenav.sim import MeshBuilder
+
+    mb = MeshBuilder()
+    for z in (0.0, 3.0):
+        mb.add_polygon([[-3, -3], [3, -3], [3, 3], [-3, 3]], z, -1, 1.0)
+    mb.add_box((0.0, 0.0), (1.0, 1.0), 0.0, 3.0, 3.9, -1, 1.0)  # a block on the upper floor
+    scene = mb.build()
+    sim = MeshSimulator(scene, SMALL)
+    sim.reset_to([1.5, 0.0, 3.1], 0.0)
+    assert sim.state.position_xyz[2] == pytest.approx(3.0, abs=1e-5)
+    assert not sim.is_navigable([0.0, 0.0])  # the block stands on this storey
+    sim.reset_to([1.5, 0.0, 0.05], 0.0)
+    assert sim.is_navigable([0.0, 0.0])  # the ground floor under it is free

@@ -522,6 +522,29 @@ class MeshSimulator:
         )
 
     # ------------------------------------------------------------------ episodes
+    def _floor_for(self, xyz: NDArray[np.float64]) -> float | None:
+        """Floor height to build navigability on for a point given with its height.
+
+        Habitat's navmesh points float up to ~0.2 m above the mesh floor, so the
+        floor is found by a downward ray from ``z + max_climb_m`` (up to 0.5 m
+        further down); ``None`` (the scene's main floor) when that is within
+        ``max_climb_m`` of ``scene.floor_z``.
+
+        Raises:
+            DegenerateInputError: No surface below the point.
+        """
+        climb = self.config.body.max_climb_m
+        top = float(xyz[2]) + climb
+        ray = np.array([[xyz[0], xyz[1], top, 0.0, 0.0, -1.0]], dtype=np.float32)
+        hit = self.renderer._rs.cast_rays(self.renderer._o3d.core.Tensor(ray))
+        t = float(hit["t_hit"].numpy()[0])
+        if not math.isfinite(t) or t > climb + 0.5:
+            raise DegenerateInputError(
+                f"no floor under {np.asarray(xyz).tolist()} (nothing within {climb + 0.5:.2f} m below)"
+            )
+        z = top - t
+        return None if abs(z - self.scene.floor_z) <= climb else z
+
     def reset(self, episode: Episode) -> Observation:
         """Start ``episode``: place the agent and render the goal image.
 
@@ -532,26 +555,15 @@ class MeshSimulator:
         """
         ref = getattr(episode, "scene", None)
         mine = self.scene.ref
-        if ref is not None and ref.kind != "memory" and mine.kind != "memory":
-            if (ref.kind, ref.seed, ref.params, ref.path) != (
-                mine.kind,
-                mine.seed,
-                mine.params,
-                mine.path,
-            ):
-                raise ConfigError(
-                    f"episode {episode.episode_id!r} belongs to scene {ref.to_dict()}, "
-                    f"the simulator holds {mine.to_dict()}"
-                )
+        if ref is not None and not _same_scene(ref, mine):
+            raise ConfigError(
+                f"episode {episode.episode_id!r} belongs to scene {ref.to_dict()}, "
+                f"the simulator holds {mine.to_dict()}"
+            )
         start = as_array("episode.start_xyz", episode.start_xyz, (3,))
         yaw = float(as_array("episode.start_yaw_rad", episode.start_yaw_rad, ()))
         goal_pose = as_pose("episode.goal_world_from_cam", episode.goal_world_from_cam)
-        floor_z = (
-            float(start[2])
-            if abs(start[2] - self.scene.floor_z) > self.config.body.max_climb_m
-            else None
-        )
-        self._nav = navigability_for(self.scene, self.config.body, floor_z)
+        self._nav = navigability_for(self.scene, self.config.body, self._floor_for(start))
         nav = self._nav
         if not nav.is_navigable(start[:2]):
             raise DegenerateInputError(
@@ -603,10 +615,7 @@ class MeshSimulator:
         )
         if not math.isfinite(pitch):
             raise DegenerateInputError("pitch_rad must be finite")
-        floor_z = (
-            float(p[2]) if abs(p[2] - self.scene.floor_z) > self.config.body.max_climb_m else None
-        )
-        self._nav = navigability_for(self.scene, self.config.body, floor_z)
+        self._nav = navigability_for(self.scene, self.config.body, self._floor_for(p))
         if not self._nav.is_navigable(p[:2]):
             raise DegenerateInputError(f"position {p.tolist()} is not navigable")
         z = self._nav.floor_at(p[None, :2])[0]
