@@ -27,6 +27,7 @@ nav:
       - The reference agent: components/agent.md
   - Backends: backends.md
   - Simulator and real meshes: simulator.md
+  - Evaluation and the CLI: evaluation.md
   - Paper vs here: paper_vs_here.md
   - Troubleshooting: troubleshooting.md
 plugins:
