@@ -1,8 +1,22 @@
 """Simulators: the :class:`Simulator` protocol, the built-in CPU mesh simulator,
 procedural scenes, navigability, episodes, and the optional Habitat and Gymnasium adapters.
 
+Example (runs on any CPU; ~1 s to build the scene)::
+
+    from anyimagenav.sim import (
+        DiscreteAction, MeshSimulator, ProceduralScene, SimConfig, generate_episodes,
+    )
+    scene = ProceduralScene(seed=0)                # or load_scene("apartment.glb")
+    episodes = generate_episodes(scene, "imagenav", count=3, seed=0)
+    sim = MeshSimulator(scene, SimConfig())        # 256 x 256, hfov 90, camera at 0.88 m
+    obs = sim.reset(episodes[0])                   # Observation(rgb, depth_m, world_from_cam, ...)
+    goal = sim.goal_image()                        # GoalImage(rgb, intrinsics, world_from_cam_gt)
+    obs = sim.step(DiscreteAction.MOVE_FORWARD)    # obs.collided per Habitat's rule
+
 Importing this package loads no heavy dependency (open3d, cv2, skfmm are
-imported when a simulator, scene or grid is built).
+imported when a simulator, scene or grid is built). Processes that do
+matrix-heavy numpy work between frames should call ``set_blas_threads(1)``
+(see :mod:`anyimagenav.sim.threads`).
 """
 
 from anyimagenav.actions import DiscreteAction, MoveBy
