@@ -134,6 +134,8 @@ class HabitatSimulator:
         self, scene_path: str, config: SimConfig | None = None, *, gpu_device_id: int = 0
     ) -> None:
         hs = require("habitat_sim", extra="habitat", purpose="HabitatSimulator")
+        # numpy-quaternion ships with habitat-sim; its quaternion type is the agent rotation.
+        self._quat = require("quaternion", extra="habitat", purpose="HabitatSimulator").quaternion
         self._hs = hs
         self.config = config if config is not None else SimConfig()
         cfg = self.config
@@ -193,7 +195,7 @@ class HabitatSimulator:
         state = self._hs.AgentState()
         state.position = position_hab.astype(np.float32)
         x, y, z, w = quat_xyzw
-        state.rotation = np.quaternion(w, x, y, z)  # type: ignore[attr-defined]
+        state.rotation = self._quat(w, x, y, z)
         self._agent.set_state(state)
 
     # ------------------------------------------------------------------ protocol
@@ -228,7 +230,7 @@ class HabitatSimulator:
             x, y, z, w = q
             state.sensor_states["anyimagenav_goal"] = hs.SixDOFPose(
                 position=pos.astype(np.float32),
-                rotation=np.quaternion(w, x, y, z),  # type: ignore[attr-defined]
+                rotation=self._quat(w, x, y, z),
             )
             self._agent.set_state(state, infer_sensor_states=False)
             sensor = self._sim._sensors["anyimagenav_goal"]
