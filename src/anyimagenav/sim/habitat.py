@@ -192,7 +192,7 @@ class HabitatSimulator:
         )
 
     def _set_agent(self, position_hab: NDArray[np.float64], quat_xyzw: NDArray[np.float64]) -> None:
-        state = self._hs.AgentState()
+        state = self._hs.agent.AgentState()
         state.position = position_hab.astype(np.float32)
         x, y, z, w = quat_xyzw
         state.rotation = self._quat(w, x, y, z)
@@ -228,7 +228,7 @@ class HabitatSimulator:
             pos, q = habitat_sensor_state_from_pose(pose)
             state = self._agent.get_state()
             x, y, z, w = q
-            state.sensor_states["anyimagenav_goal"] = hs.SixDOFPose(
+            state.sensor_states["anyimagenav_goal"] = hs.agent.SixDOFPose(
                 position=pos.astype(np.float32),
                 rotation=self._quat(w, x, y, z),
             )
@@ -237,10 +237,14 @@ class HabitatSimulator:
             sensor.draw_observation()
             img = np.asarray(sensor.get_observation())[..., :3]
         finally:
-            try:
-                del self._sim._sensors["anyimagenav_goal"]
-            except KeyError:
-                pass
+            # Remove the temporary sensor the way habitat-lab's InstanceImageGoalSensor does.
+            uuid = "anyimagenav_goal"
+            self._sim._sensors.pop(uuid, None)
+            hs.bindings.SensorFactory.delete_subtree_sensor(self._agent.scene_node, uuid)
+            self._agent._sensors.pop(uuid, None)
+            self._agent.agent_config.sensor_specifications = [
+                sp for sp in self._agent.agent_config.sensor_specifications if sp.uuid != uuid
+            ]
         return np.ascontiguousarray(img, dtype=np.uint8)
 
     def step(self, action: AgentAction) -> Observation:
