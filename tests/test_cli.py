@@ -242,3 +242,31 @@ def test_usage_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert "difficulties" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["eval", "--episodes", "e.json", "--out", "o", "--workers", "0"])
+
+
+def test_ctrl_c_stops_a_process_pool_run_at_once_and_it_resumes(tmp_path: Path) -> None:
+    eps = _episode_file(tmp_path, n=6)
+    out = tmp_path / "run"
+    cfg = tmp_path / "slow.json"
+    cfg.write_text(json.dumps({"synthetic": {"sleep_s": 1.5}}))
+    cmd = [sys.executable, "-m", "anyimagenav.cli", "eval", "--episodes", str(eps), "--out",
+           str(out), "--runner", SYN, "--config", str(cfg), "--no-progress",
+           "--executor", "process", "--workers", "2"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    results = out / "results.jsonl"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (results.exists() and results.read_text()):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130
+    assert time.monotonic() - t0 < 10  # the episodes in flight are not waited for
+    assert err.strip().splitlines() == [
+        "anyimagenav eval: interrupted; finished results are saved (rerun with --resume to continue)"
+    ]
+    k = results.read_text().count("\n")
+    assert 1 <= k < 6
+    assert main([*cmd[3:], "--resume"]) == 0
+    ids = sorted(r["episode_id"] for r in read_results(results))
+    assert ids == [f"ep{i:02d}" for i in range(6)]

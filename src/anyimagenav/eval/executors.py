@@ -109,7 +109,15 @@ class SerialExecutor(_Closing):
             yield execute_task(task)
 
 
-def _warm_worker(runner_path: str) -> None:
+def _warm_worker(runner_path: str, new_session: bool = False) -> None:
+    # A worker in its own session (as Ray's workers are): on Linux with autogroup
+    # scheduling (the default on desktops and shared servers) all processes of one
+    # session share one CPU share, so N workers started from one terminal would
+    # together get the CPU of one busy program. Ctrl-C then reaches only the parent,
+    # which stops the workers itself.
+    if new_session and hasattr(os, "setsid"):
+        with contextlib.suppress(OSError):
+            os.setsid()
     # Import (and instantiate) the runner once per worker, before the first episode.
     with contextlib.suppress(Exception):  # a broken runner is reported per episode instead
         load_runner(runner_path)
@@ -120,7 +128,8 @@ class ProcessExecutor(_Closing):
 
     The pool starts with the first :meth:`run` and is kept for later runs (an
     ablation runs many presets on the same workers, which keep their scenes
-    cached) until :meth:`close`.
+    cached) until :meth:`close`. Each worker starts its own session (see
+    :func:`_warm_worker`), so an interrupted run stops its workers itself.
 
     Args:
         workers: Number of worker processes (>= 1).
@@ -151,7 +160,7 @@ class ProcessExecutor(_Closing):
                     max_workers=self.workers,
                     mp_context=multiprocessing.get_context("spawn"),
                     initializer=_warm_worker,
-                    initargs=(tasks[0].runner,),
+                    initargs=(tasks[0].runner, True),
                 )
             pool = self._pool
             finished = False
@@ -171,13 +180,28 @@ class ProcessExecutor(_Closing):
                 finished = True
             finally:
                 if not finished:  # interrupted, or a worker died: drop the pool
-                    self.close()
+                    self._abort()
 
     def close(self) -> None:
         """Shut the worker processes down (idempotent)."""
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
             self._pool = None
+
+    def _abort(self) -> None:
+        # Interrupted or broken: stop the workers now instead of waiting for the
+        # episodes in flight (their results would not be written anyway).
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        procs = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            with contextlib.suppress(Exception):
+                proc.terminate()
+        for proc in procs:
+            with contextlib.suppress(Exception):
+                proc.join(timeout=5)
 
 
 class _RayWorker:
