@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
 import time
 
@@ -81,16 +82,20 @@ def _poses(scene: Scene, count: int, seed: int) -> list[np.ndarray]:
     return [camera_world_from_cam([p[0], p[1], 0.88], float(y)) for p, y in zip(xy, yaw)]
 
 
-def _frame_ms(scene: Scene, width: int, height: int, poses: list[np.ndarray]) -> float:
+def _frame_ms(
+    scene: Scene, width: int, height: int, poses: list[np.ndarray]
+) -> tuple[float, float]:
+    """Median wall-clock and CPU (all threads) milliseconds per RGB-D frame."""
     sim = MeshSimulator(scene, SimConfig(sensor=SensorConfig(width=width, height=height)))
     for pose in poses[:3]:  # warm-up (ray tables, caches)
         sim.render(pose)
-    times = []
+    wall, cpu = [], []
     for pose in poses:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sim.render(pose)
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return 1e3 * float(np.median(wall)), 1e3 * float(np.median(cpu))
 
 
 def _steps_per_s(scene: Scene, steps: int, seed: int) -> float:
@@ -134,18 +139,21 @@ def main() -> None:
         ("mesh1m_256_ms", big, 256, 256),
         ("mesh1m_640x480_ms", big, 640, 480),
     ):
-        ms = _frame_ms(sc, w, h, poses)
+        ms, cpu_ms = _frame_ms(sc, w, h, poses)
         results[key] = round(ms, 2)
-        rows.append((key, f"{sc.num_triangles:,}", f"{w}x{h}", f"{ms:8.2f} ms"))
+        rows.append(
+            (key, f"{sc.num_triangles:,}", f"{w}x{h}", f"{ms:8.2f} ms", f"{cpu_ms:8.2f} ms")
+        )
     results["steps_per_s"] = round(_steps_per_s(scene, args.steps, args.seed), 1)
 
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
-        f"# bench_sim on {platform.processor() or platform.machine()}, "
+        f"# bench_sim on {platform.machine()} ({os.cpu_count()} CPUs, load average {load:.1f}), "
         f"procedural scene built in {build_s:.2f} s, subdivided in {sub_s:.2f} s"
     )
-    print(f"{'measurement':<24}{'triangles':>12}{'size':>10}{'median':>14}")
+    print(f"{'measurement':<24}{'triangles':>12}{'size':>10}{'median wall':>14}{'median CPU':>14}")
     for r in rows:
-        print(f"{r[0]:<24}{r[1]:>12}{r[2]:>10}{r[3]:>14}")
+        print(f"{r[0]:<24}{r[1]:>12}{r[2]:>10}{r[3]:>14}{r[4]:>14}")
     print(
         f"{'steps_per_s (256x256)':<24}{scene.num_triangles:>12,}{'256x256':>10}{results['steps_per_s']:>11.1f} /s"
     )
