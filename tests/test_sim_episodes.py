@@ -382,3 +382,36 @@ def test_saved_files_validate_against_the_published_schema(imagenav, instance, t
     del broken["episodes"][0]["goal_camera"]
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(broken, EPISODE_SCHEMA)
+
+
+def test_loaded_mesh_runs_episodes_and_matches_file_refs_by_name(scene, tmp_path):
+    from anyimagenav.sim import export_glb, load_scene
+
+    path = export_glb(scene, tmp_path / "apt.glb")
+    loaded = load_scene(path, use_cache=False)
+    (ep,) = generate_episodes(loaded, "imagenav", 1, seed=0, sim_config=CFG)
+    assert ep.scene.kind == "file" and ep.scene.path == str(path)
+    sim = MeshSimulator(loaded, CFG)
+    sim.reset(ep)
+    # Dataset files store relative scene paths; the same file name matches.
+    moved = ImageNavEpisode(
+        episode_id=ep.episode_id,
+        scene=SceneRef("file", path="data/scene_datasets/apt.glb"),
+        start_xyz=ep.start_xyz,
+        start_yaw_rad=ep.start_yaw_rad,
+        goal_world_from_cam=ep.goal_world_from_cam,
+        goal_intrinsics=ep.goal_intrinsics,
+        geodesic_distance_m=ep.geodesic_distance_m,
+    )
+    sim.reset(moved)
+    other = ImageNavEpisode(
+        episode_id="x",
+        scene=SceneRef("file", path="elsewhere/other.glb"),
+        start_xyz=ep.start_xyz,
+        start_yaw_rad=0.0,
+        goal_world_from_cam=ep.goal_world_from_cam,
+        goal_intrinsics=ep.goal_intrinsics,
+        geodesic_distance_m=1.0,
+    )
+    with pytest.raises(ConfigError, match="belongs to scene"):
+        sim.reset(other)
