@@ -355,3 +355,14 @@ def test_ply_vertex_colours_are_interpolated(tmp_path):
     tl, tr, bl, br = _render_quadrants(scene, [(17, 17), (17, 46), (46, 17), (46, 46)])
     assert tl.argmax() == 0 and tr.argmax() == 1 and br.argmax() == 2  # red, green, blue corners
     assert bl[0] > 150 and bl[1] > 150 and bl[2] < 30  # yellow corner
+
+
+def test_scenes_pickle_without_their_caches(apartment):
+    import pickle
+
+    navigability_for(apartment, AgentBodyConfig())  # fills the cache with open3d objects
+    back = pickle.loads(pickle.dumps(apartment))
+    assert back.cache == {} and apartment.cache
+    assert back.vertices.tobytes() == apartment.vertices.tobytes()
+    assert isinstance(back, ProceduralScene) and back.ref == apartment.ref
+    assert navigability_for(back, AgentBodyConfig()).navigable.sum() > 0

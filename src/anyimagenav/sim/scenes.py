@@ -178,6 +178,13 @@ class Scene:
         self.tri_uv, self.tri_texture, self.tri_color, self.tri_object = uv, tex, col, obj
         self.textures = tuple(self.textures)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # Cached grids and atlases hold open3d objects: rebuild them after unpickling
+        # (scenes travel to worker processes).
+        state = dict(self.__dict__)
+        state["cache"] = {}
+        return state
+
     @property
     def num_triangles(self) -> int:
         """Number of triangles."""
