@@ -228,9 +228,9 @@ class RaycastRenderer:
         n = pid.shape[0]
         rgb_hit = np.zeros((n, 3), dtype=np.uint8)
         if n:
-            # np.take is several times faster than fancy indexing for row gathers.
-            # Row gathers (one cache line per pixel even on million-triangle meshes),
-            # used through strided channel views (copies cost more than they save).
+            # Per-triangle data by row gathers: np.take is several times faster than
+            # fancy indexing, and a row is one cache line even on million-triangle
+            # meshes; the channels are then used as strided views.
             f = np.take(self._tri_float, pid, axis=0).T
             ti = np.take(self._tri_int, pid, axis=0).T
             b1, b2 = buv[:, 0], buv[:, 1]
@@ -240,10 +240,10 @@ class RaycastRenderer:
                 if mipmap:
                     _, _, norm = self._camera_rays(intr)
                     o = pose[:3, 3].astype(np.float32)
-                    # Footprint of a pixel on the surface, in texels (Eq. of a pinhole
-                    # footprint: r / (f cos)), with r = t |d| the range and t |n . d| = h
-                    # the distance from the camera to the triangle's plane:
-                    # texels = density * (t |d|)^2 / (f h).
+                    # A pixel covers r / (f cos) metres of surface at range r = t |d|
+                    # and incidence cos = |n . d| / |d|; since t |n . d| = h, the
+                    # camera's distance to the triangle's plane, that is r^2 / (f h)
+                    # metres, i.e. density * r^2 / (f h) texels.
                     h = np.abs(f[6] * o[0] + f[7] * o[1] + f[8] * o[2] - f[9])
                     rng_m = tz * (norm if all_hit else np.take(norm, idx))
                     # Grazing angles: cap the anisotropy at 1 / 0.15.
