@@ -35,7 +35,8 @@ def _select(names: Sequence[str] | None) -> list[Preset]:
         )
     if not names:
         raise ConfigError("no ablation presets selected")
-    return [by_name[n] for n in names]
+    wanted = set(names)
+    return [p for p in ABLATIONS if p.name in wanted]  # the paper's order
 
 
 def run_ablation(
@@ -92,8 +93,11 @@ def run_ablation(
         try:
             preflight(runner, cfg)
         except AnyImageNavError as exc:
+            reason = " ".join(str(exc).split())
+            if p.name == "clip" and not clip_weights:
+                reason += " (pass --clip-weights DIR)"
             rows.append({"name": p.name, "title": p.title, "group": p.group,
-                         "status": "skipped", "reason": " ".join(str(exc).split())})  # fmt: skip
+                         "status": "skipped", "reason": reason})  # fmt: skip
             continue
         runnable.append((p, cfg))
         rows.append({"name": p.name, "title": p.title, "group": p.group, "status": "pending"})
