@@ -415,3 +415,18 @@ def test_loaded_mesh_runs_episodes_and_matches_file_refs_by_name(scene, tmp_path
     )
     with pytest.raises(ConfigError, match="belongs to scene"):
         sim.reset(other)
+
+
+def test_habitat_reader_names_the_episode_on_malformed_values(tmp_path):
+    bad = tmp_path / "b.json"
+    ep = {
+        "episode_id": 0,
+        "scene_id": "x",
+        "start_position": [0.0, 0.0],  # two numbers
+        "start_rotation": [0, 0, 0, 1],
+        "info": {"geodesic_distance": 1},
+        "goals": [{"position": [0, 0, 0]}],
+    }
+    bad.write_text(json.dumps([ep]))
+    with pytest.raises(ConfigError, match="episode 0"):
+        read_habitat_episodes(bad)

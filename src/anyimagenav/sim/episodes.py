@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav._validate import as_array, as_pose
-from anyimagenav.errors import ConfigError, DegenerateInputError
+from anyimagenav.errors import ConfigError, DegenerateInputError, ShapeError
 from anyimagenav.geometry.frames import (
     OURS_FROM_HABITAT,
     habitat_pose_to_ours,
@@ -648,9 +648,7 @@ def _python_str_hashes(ids: Sequence[str], hash_seed: int) -> dict[str, int]:
     return dict(zip(ids, json.loads(res.stdout)))
 
 
-def habitat_imagenav_goal_yaw(
-    episode_id: int | str, *, python_hash_seed: int | None = 0, _hash: int | None = None
-) -> float:
+def habitat_imagenav_goal_yaw(episode_id: int | str, *, python_hash_seed: int | None = 0) -> float:
     """Our goal heading (radians) for a habitat-lab ImageNav episode.
 
     habitat-lab's ``ImageGoalSensor`` renders the goal at the goal position with
@@ -669,9 +667,7 @@ def habitat_imagenav_goal_yaw(
     Returns:
         Yaw in [-pi, pi).
     """
-    if _hash is not None:
-        h = _hash
-    elif isinstance(episode_id, str) and python_hash_seed is not None:
+    if isinstance(episode_id, str) and python_hash_seed is not None:
         h = _python_str_hashes([episode_id], python_hash_seed)[episode_id]
     else:
         h = hash(episode_id)
@@ -778,8 +774,10 @@ def read_habitat_episodes(
             )
         except KeyError as exc:
             raise ConfigError(f"{where}: missing field {exc}") from exc
-        except (DegenerateInputError, ConfigError) as exc:
-            raise type(exc)(f"{where}: {exc}") from exc
+        except DegenerateInputError as exc:
+            raise DegenerateInputError(f"{where}: {exc}") from exc
+        except (ConfigError, ShapeError, TypeError, ValueError, IndexError) as exc:
+            raise ConfigError(f"{where}: {exc}") from exc
     return out
 
 
