@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from anyimagenav._optional import is_available
 from anyimagenav.errors import ConfigError, DegenerateInputError
 from anyimagenav.mapping.grid import GridSpec
 from anyimagenav.sim import (
@@ -68,7 +69,8 @@ def test_procedural_scene_has_rooms_doors_furniture_and_posters(apartment):
     cats = {o.category for o in apartment.objects}
     assert "poster" in cats
     assert cats - {"poster"}
-    assert info["photos"] == "skimage.data"
+    if is_available("skimage.data"):
+        assert info["photos"] == "skimage.data" and info["n_photos"] > 0
 
 
 def test_procedural_walls_are_not_all_axis_aligned():
