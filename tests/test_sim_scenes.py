@@ -368,3 +368,17 @@ def test_scenes_pickle_without_their_caches(apartment):
     assert back.vertices.tobytes() == apartment.vertices.tobytes()
     assert isinstance(back, ProceduralScene) and back.ref == apartment.ref
     assert navigability_for(back, AgentBodyConfig()).navigable.sum() > 0
+
+
+def test_without_scikit_image_posters_fall_back_to_procedural_pictures(monkeypatch, caplog):
+    from anyimagenav.sim import textures
+
+    monkeypatch.setattr(textures, "is_available", lambda name: False)
+    with caplog.at_level("WARNING", logger="anyimagenav.sim.textures"):
+        scene = ProceduralScene(
+            4, ProceduralSceneConfig(texture_size=16, photo_size=32, check_connectivity=False)
+        )
+    assert "scikit-image is not installed" in caplog.text
+    posters = [o for o in scene.objects if o.category == "poster"]
+    assert posters and {o.source for o in posters} == {"procedural"}
+    assert scene.info["n_photos"] == 0
