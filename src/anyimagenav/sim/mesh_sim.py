@@ -21,6 +21,12 @@ normal, which projects the blocked part of the displacement on the obstacle's
 tangent (sliding along a wall of any angle). The agent never ends a step
 closer to an obstacle than its radius. ``collided`` follows habitat-sim: the
 squared distance moved (+1e-5) is less than the squared distance commanded.
+
+Limitations: the agent walks on one storey per episode (the floor found under
+the start point); an episode whose goal lies on another storey (a few
+multi-storey Gibson episodes cross stairs) is rejected at ``reset``. Texture
+lookup is nearest-texel within the chosen mip level (no bilinear or
+anisotropic filtering); there are no shadows, lights or reflections.
 """
 
 from __future__ import annotations
