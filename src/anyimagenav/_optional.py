@@ -16,6 +16,11 @@ __all__ = ["is_available", "require"]
 
 # What to type to get a module when its extra alone is not the whole story.
 _INSTALL_HINTS: dict[str, str] = {
+    # Core dependencies: a broken install, not a missing extra.
+    "cv2": "pip install 'opencv-python-headless<5'",
+    "open3d": "pip install open3d (on a bare Debian also: apt-get install libegl1 libgl1 "
+    "libx11-6 libusb-1.0-0)",
+    "skfmm": "pip install scikit-fmm (needs a C++ compiler)",
     "vggt": "pip install 'vggt @ git+https://github.com/facebookresearch/vggt' "
     "(not on the package index)",
     "pi3": "pip install 'git+https://github.com/yyfz/Pi3' (not on the package index)",
