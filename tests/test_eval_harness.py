@@ -216,8 +216,10 @@ def test_resume_after_crash_runs_only_the_rest(tmp_path: Path) -> None:
     # Same settings required: a different config is refused, nothing is lost.
     with pytest.raises(ConfigError, match="config differs"):
         evaluate(eps, out, config={}, runner=SYN, resume=True, progress=False)
-    with pytest.raises(ConfigError, match="base_seed differs"):
+    with pytest.raises(ConfigError, match=r"base_seed \(--seed\) differs"):
         evaluate(eps, out, config=crash, base_seed=1, runner=SYN, resume=True, progress=False)
+    with pytest.raises(ConfigError, match="episode set"):
+        evaluate(eps[:5], out, config=crash, runner=SYN, resume=True, progress=False)
     assert (out / "results.jsonl").read_text() == first
     s = evaluate(eps, out, config=crash, runner=SYN, resume=True, progress=False)
     text = (out / "results.jsonl").read_text()

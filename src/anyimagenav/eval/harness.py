@@ -90,10 +90,16 @@ def _ids_digest(ids: Sequence[str]) -> str:
 
 
 def _check_resume(saved: Mapping[str, Any], current: Mapping[str, Any]) -> None:
-    for key in ("runner", "base_seed", "config", "episodes_sha256"):
+    what = {
+        "runner": "runner",
+        "base_seed": "base_seed (--seed)",
+        "config": "config",
+        "episodes_sha256": "episode set (its ids; same file and --limit?)",
+    }
+    for key, name in what.items():
         if saved.get(key) != current.get(key):
             raise ConfigError(
-                f"--resume: this run's {key} differs from the one recorded in {RUN_FILE}; "
+                f"--resume: this run's {name} differs from the one recorded in {RUN_FILE}; "
                 "resume with the same settings or choose another --out"
             )
 
