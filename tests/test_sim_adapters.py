@@ -183,3 +183,21 @@ def test_blas_thread_limit_is_scoped():
     assert blas_threads() == before
     with pytest.raises(ConfigError):
         set_blas_threads(0)
+
+
+def test_conformance_check_accepts_ours_and_catches_a_mirrored_turn(apartment):
+    from anyimagenav.actions import DiscreteAction
+    from anyimagenav.sim.conformance import check_simulator
+    from anyimagenav.testing import ConformanceError
+
+    cfg = SimConfig(sensor=SensorConfig(width=16, height=16))
+    (ep,) = generate_episodes(apartment, "imagenav", 1, seed=2, sim_config=cfg)
+    check_simulator(MeshSimulator(apartment, cfg), ep)
+
+    class Mirrored(MeshSimulator):
+        def step(self, action):
+            swap = {DiscreteAction.TURN_LEFT: DiscreteAction.TURN_RIGHT}
+            return super().step(swap.get(action, action))
+
+    with pytest.raises(ConformanceError, match="TURN_LEFT"):
+        check_simulator(Mirrored(apartment, cfg), ep)
