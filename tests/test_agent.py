@@ -424,9 +424,32 @@ def test_refinement_off_keeps_first_estimate() -> None:
     agent = AnyImageNavAgent(cfg, feature_backend=FakeFeatures(), geometry_backend=geom)
     agent.reset(goal_rgb(), K)
     run(world, agent)
-    # Verification + localization once, no per-step re-evaluation afterwards.
-    assert agent.geometry_calls == 2
+    # Verification + localization once, no per-step re-evaluation afterwards, and the
+    # arrival check before STOP.
+    assert agent.geometry_calls == 3
     assert not any(e.startswith("refined") for r in agent.trace for e in r.events)
+
+
+def test_arrival_check_drops_a_wrong_estimate() -> None:
+    # The backend registers the goal 4 m from where it is: at the estimate the goal
+    # does not register, so the estimate is dropped and its place is remembered.
+    world = FakeWorld((0.0, 0.0, math.pi), GOAL)
+    agent = make_agent(FakeGeometry(cam_pose(-1.5, -1.5, 0.3)), max_steps=60)
+    actions = run(world, agent, limit=60)
+    events = [e for r in agent.trace for e in r.events]
+    assert any(e.startswith("estimate dropped: arrival check failed") for e in events), events
+    assert agent.estimate is None or math.dist(agent.estimate.target_xy, (-1.5, -1.5)) > 0.5
+    assert any(e == "estimate rejected: failed the arrival check before" for e in events)
+    assert actions[-1] is not DiscreteAction.STOP or agent.stop_reason != "aligned"
+
+
+def test_arrival_check_confirms_the_right_estimate() -> None:
+    world = FakeWorld((0.0, 0.0, math.pi), GOAL)
+    agent = make_agent(FakeGeometry(cam_pose(*GOAL)))
+    run(world, agent)
+    last = agent.trace[-1]
+    assert any(e.startswith("arrival confirmed") for e in last.events)
+    assert NavState.VERIFY in last.states and last.states[-1] is NavState.STOP
 
 
 def test_dict_observations_and_errors() -> None:

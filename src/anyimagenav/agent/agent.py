@@ -168,6 +168,13 @@ class AnyImageNavAgent:
         self._goal_features: FeatureMap | None = None
         self._look_turns_left = cfg.explore.look_around_turns if cfg.explore.look_around else 0
         self._cooldown_until = -1
+        self._fault_until = -1
+        self._last_scan_verify = -(10**9)
+        self._scans: list[tuple[float, float]] = []
+        self._revisit: NDArray[np.float64] | None = None
+        self._revisits = 0
+        self._confirmations = 0
+        self._rejected_xy: list[tuple[float, float]] = []
         self._last_failure_step = -(10**9)
         self._last_refine_step = -(10**9)
         self._estimate: GoalEstimate | None = None
@@ -267,6 +274,7 @@ class AnyImageNavAgent:
             _LOG.warning("feature backend fault at step %d: %r", self._t, exc)
             return
         rec.s_rel = s_rel
+        rec.gate_score = float(self._explorer.relevance.last_gate_score)
         rec.gate_open = bool(gate_open) or self.config.cascade.gate_always_open
 
     def _track_motion(
@@ -334,6 +342,8 @@ class AnyImageNavAgent:
             rec.states.append(NavState.RECOVER)
             return self._recovery.popleft()
         if self.state is NavState.LOOK_AROUND:
+            if not self._scans or math.dist(self._scans[-1], (xy[0], xy[1])) > 0.3:
+                self._scans.append((float(xy[0]), float(xy[1])))
             if self._look_turns_left > 0:
                 self._look_turns_left -= 1
                 rec.states.append(NavState.LOOK_AROUND)
@@ -352,13 +362,19 @@ class AnyImageNavAgent:
     # ------------------------------------------------------------------ cascade
     def _cascade(self, obs: Observation, xy: NDArray[np.float64], rec: StepRecord) -> None:
         cfg = self.config.cascade
-        if self._t < self._cooldown_until or (
-            self.state is NavState.LOOK_AROUND and len(self.memory) < self.config.keyframes.short_m
-        ):
+        if self._t < self._fault_until or len(self.memory) < self.config.keyframes.short_m:
             return
+        scanning = self.state is NavState.LOOK_AROUND
         if self._estimate is None:
-            if not rec.gate_open:
-                return
+            if scanning:
+                # While scanning, verify every few steps whatever the gate says: the
+                # scan exists because this place looked relevant.
+                if self._t - self._last_scan_verify < self.config.explore.scan_verify_every_steps:
+                    return
+                self._last_scan_verify = self._t
+            else:
+                if not rec.gate_open or self._t < self._cooldown_until:
+                    return
         else:
             if not self.config.refiner.enabled:
                 return
@@ -382,6 +398,8 @@ class AnyImageNavAgent:
             rec.events.append(f"verification rejected: {ver.reason}")
             if self._estimate is None:
                 self._cooldown_until = self._t + cfg.verify_cooldown_steps + 1
+                if self.state is NavState.EXPLORE:
+                    self._maybe_scan(xy, rec, "the gate opened here")
             return
         if self._t - self._last_failure_step >= cfg.retry_after_steps:
             self.refiner.clear_failures()
@@ -398,6 +416,20 @@ class AnyImageNavAgent:
         if loc is None:
             self._record_failure(ver.s_conf)
             return
+        if not loc.accepted and cfg.short_window_fallback and ver.prediction is not None:
+            # The long window can fail where the short one registered (e.g. far
+            # keyframes add outliers); the verification's own registration is a
+            # second opinion that costs no backend call.
+            try:
+                short_loc = self.localizer.localize_prediction(window.frames, ver.prediction)
+            except Exception as exc:  # a malformed prediction: keep the first answer
+                rec.events.append(f"short-window localization failed: {exc!r}")
+            else:
+                if short_loc.accepted:
+                    rec.events.append(
+                        f"long window rejected ({loc.reason}); using the short window's registration"
+                    )
+                    loc = short_loc
         rec.localized = loc.accepted
         if not loc.accepted or loc.goal_world_from_cam is None:
             rec.events.append(f"localization rejected: {loc.reason}")
@@ -423,6 +455,20 @@ class AnyImageNavAgent:
                 self.state = NavState.APPROACH
                 self._align_steps = 0
             self._recovery.clear()
+
+    def _maybe_scan(self, xy: NDArray[np.float64], rec: StepRecord, why: str) -> bool:
+        """Start a 360 degree scan here unless one was done nearby (bounded per episode)."""
+        ex = self.config.explore
+        if not ex.scan_on_gate or len(self._scans) > ex.max_scans:
+            return False
+        if any(math.dist(p, (xy[0], xy[1])) < ex.scan_spacing_m for p in self._scans):
+            return False
+        self._scans.append((float(xy[0]), float(xy[1])))
+        self.state = NavState.LOOK_AROUND
+        self._look_turns_left = ex.look_around_turns
+        self._last_scan_verify = self._t
+        rec.events.append(f"scan started: {why}")
+        return True
 
     def _record_failure(self, s_conf: float) -> None:
         self.refiner.record_failure(s_conf)
@@ -451,7 +497,7 @@ class AnyImageNavAgent:
         self.faults += 1
         rec.events.append(msg)
         _LOG.warning("step %d: %s", self._t, msg)
-        self._cooldown_until = self._t + self.config.cascade.fault_cooldown_steps + 1
+        self._fault_until = self._t + self.config.cascade.fault_cooldown_steps + 1
 
     def _make_estimate(
         self, loc: LocalizationResult, s_conf: float, rec: StepRecord
@@ -462,6 +508,10 @@ class AnyImageNavAgent:
             rec.events.append("estimate rejected: non-finite pose")
             return None
         goal_xy = pose[:2, 3].copy()
+        near = self.config.approach.confirm_tolerance_m
+        if any(math.dist(p, (goal_xy[0], goal_xy[1])) < near for p in self._rejected_xy):
+            rec.events.append("estimate rejected: failed the arrival check before")
+            return None
         self.occupancy.ensure_contains(goal_xy, 1.0)
         spec = self.occupancy.spec
         free = self._free_grid()
@@ -654,14 +704,61 @@ class AnyImageNavAgent:
                 abs(err) <= math.radians(cfg.approach.heading_tolerance_deg)
                 or self._align_steps > cfg.approach.max_align_steps
             ):
-                self.stop_reason = "aligned"
-                return DiscreteAction.STOP
+                return self._finish(xy, rec)
             return MoveBy(0.0, err)
         half = math.radians(cfg.actions.turn_deg) / 2.0
         if abs(err) <= half + 1e-9 or self._align_steps > cfg.approach.max_align_steps:
+            return self._finish(xy, rec)
+        return DiscreteAction.TURN_LEFT if err > 0 else DiscreteAction.TURN_RIGHT
+
+    def _finish(self, xy: NDArray[np.float64], rec: StepRecord) -> AgentAction | None:
+        """STOP at the estimate, after checking that the goal registers where we stand.
+
+        The check re-runs verification on the short window (whose newest frame
+        now looks along the estimated goal heading) and localizes the goal from
+        that prediction. If the goal registers within ``confirm_tolerance_m`` of
+        the agent, or the check cannot run (budget, fault), the agent stops;
+        otherwise the estimate was wrong (a repeated texture, a premature
+        acceptance): it is dropped, its place is remembered, and exploration
+        resumes (returns None).
+        """
+        ap = self.config.approach
+        est = self._estimate
+        if (
+            est is None
+            or not ap.confirm_on_arrival
+            or self._confirmations >= ap.max_confirmations
+            or self.geometry_calls >= self.config.cascade.max_geometry_calls
+        ):
             self.stop_reason = "aligned"
             return DiscreteAction.STOP
-        return DiscreteAction.TURN_LEFT if err > 0 else DiscreteAction.TURN_RIGHT
+        self._confirmations += 1
+        goal = self._goal
+        assert goal is not None
+        window = self.memory.short()
+        rec.states.append(NavState.VERIFY)
+        ver = self._call_geometry(rec, "confirm", lambda: self.verifier.verify(window.frames, goal))
+        if ver is None:
+            self.stop_reason = "aligned (unconfirmed: backend fault)"
+            return DiscreteAction.STOP
+        rec.s_conf, rec.verified = ver.s_conf, ver.accepted
+        offset = math.inf
+        if ver.accepted and ver.prediction is not None:
+            try:
+                loc = self.localizer.localize_prediction(window.frames, ver.prediction)
+            except Exception as exc:  # a malformed prediction: treat as unconfirmed
+                rec.events.append(f"arrival check failed: {exc!r}")
+            else:
+                if loc.goal_world_from_cam is not None:
+                    offset = float(np.hypot(*(loc.goal_world_from_cam[:2, 3] - xy)))
+        if offset <= ap.confirm_tolerance_m:
+            rec.events.append(f"arrival confirmed: the goal registers {offset:.2f} m away")
+            self.stop_reason = "aligned"
+            return DiscreteAction.STOP
+        why = ver.reason or f"the goal registers {offset:.2f} m away"
+        self._rejected_xy.append((float(est.target_xy[0]), float(est.target_xy[1])))
+        self._drop_estimate(rec, f"arrival check failed ({why})")
+        return None
 
     def _arrived(self, dist: float, xy: NDArray[np.float64], yaw: float, est: GoalEstimate) -> bool:
         cfg = self.config
@@ -690,7 +787,7 @@ class AnyImageNavAgent:
         cfg = self.config
         for _ in range(3):
             target = self._explorer.choose_target(
-                self.occupancy, self.planner, xy, yaw, self._obstacle_grid()
+                self.occupancy, self.planner, xy, yaw, self._obstacle_grid(), self._t
             )
             if target is None:
                 break
@@ -714,10 +811,67 @@ class AnyImageNavAgent:
             # what cuts the agent off; forget them and re-plan next step.
             self._blocked_xy = []
             rec.events.append("cleared blocked cells")
+        revisit = self._revisit_action(xy, yaw, rec)
+        if revisit is not None:
+            return revisit
         if self._no_frontier_turns > cfg.explore.no_frontier_turns:
             self.stop_reason = "stuck" if self.was_stuck else "nothing to explore"
             return DiscreteAction.STOP
         return self._turn(math.radians(cfg.actions.turn_deg))
+
+    def _revisit_action(
+        self, xy: NDArray[np.float64], yaw: float, rec: StepRecord
+    ) -> AgentAction | None:
+        """Everything is explored: go back to the most goal-like unscanned place and scan."""
+        ex = self.config.explore
+        for _ in range(3):
+            if self._revisit is None:
+                if self._revisits >= ex.max_revisits:
+                    return None
+                self._revisit = self._best_unscanned_place()
+                if self._revisit is None:
+                    return None
+                self._revisits += 1
+                rec.events.append(
+                    f"revisit {self._revisits}/{ex.max_revisits}: "
+                    f"({self._revisit[0]:.2f}, {self._revisit[1]:.2f})"
+                )
+            target = self._revisit
+            if float(np.hypot(*(target - xy))) <= ex.frontier_reached_m:
+                self._revisit = None
+                if self._maybe_scan(xy, rec, "revisiting a goal-like place"):
+                    self._look_turns_left -= 1
+                    rec.states.append(NavState.LOOK_AROUND)
+                    return self._turn(math.radians(self.config.actions.turn_deg))
+                continue
+            plan = self._plan(xy, yaw, target, rec)
+            if plan is not None and plan.ok and plan.reached:
+                self._revisit = None
+                if self._maybe_scan(xy, rec, "revisiting a goal-like place"):
+                    self._look_turns_left -= 1
+                    rec.states.append(NavState.LOOK_AROUND)
+                    return self._turn(math.radians(self.config.actions.turn_deg))
+                continue
+            if plan is None or not plan.ok:
+                self._scans.append((float(target[0]), float(target[1])))  # give it up
+                self._revisit = None
+                continue
+            self._no_frontier_turns = 0
+            rec.frontier_xy = (float(target[0]), float(target[1]))
+            return self._follow(plan, xy, yaw)
+        return None
+
+    def _best_unscanned_place(self) -> NDArray[np.float64] | None:
+        spacing = self.config.explore.scan_spacing_m
+        best: tuple[float, tuple[float, float]] | None = None
+        for r in self.trace:
+            if r.gate_score is None:
+                continue
+            if any(math.dist(p, r.agent_xy) < spacing for p in self._scans):
+                continue
+            if best is None or r.gate_score > best[0]:
+                best = (r.gate_score, r.agent_xy)
+        return None if best is None else np.array(best[1], dtype=np.float64)
 
 
 def _nearest_true(

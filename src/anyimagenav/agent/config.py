@@ -13,11 +13,13 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from anyimagenav.errors import ConfigError
+from anyimagenav.exploration.scorer import FrontierScorerConfig
 from anyimagenav.localization.keyframes import KeyframeMemoryConfig
 from anyimagenav.localization.localizer import LastMeterLocalizerConfig
 from anyimagenav.localization.refiner import PoseRefinerConfig
 from anyimagenav.localization.verifier import GeometryVerifierConfig
 from anyimagenav.mapping.occupancy import OccupancyMapConfig
+from anyimagenav.mapping.relevance import RelevanceGateConfig, RelevanceMapConfig
 from anyimagenav.planning.safe_fmm import SafeFMMPlannerConfig
 
 __all__ = [
@@ -107,22 +109,46 @@ class ExploreConfig:
     """Turn a full circle before anything else, so the map and the relevance start 360 deg wide."""
     look_around_turns: int = 12
     """Turns of the initial look-around (12 x 30 deg = 360 deg)."""
-    frontier_min_size_cells: int = 4
-    """Frontier segments smaller than this are ignored."""
+    frontier_min_size_m: float = 0.5
+    """Frontier segments shorter than this are ignored (sensor speckle)."""
+    frontier_every_steps: int = 5
+    """Re-extract and re-score frontiers every this many steps (sooner when the target is dropped)."""
+    max_frontier_distance_m: float | None = 30.0
+    """Geodesic distances to frontiers are marched this far at most (cost bound)."""
     frontier_reached_m: float = 0.5
     """A frontier counts as reached (and is dropped) within this distance."""
     max_frontier_plan_failures: int = 3
     """Consecutive planning failures toward one frontier before it is blacklisted."""
+    scan_on_gate: bool = True
+    """When the gate opens but verification rejects, turn a full circle there (verifying
+    as it turns): the goal may be beside or behind the agent."""
+    scan_spacing_m: float = 1.5
+    """No new scan within this distance of an earlier one."""
+    scan_verify_every_steps: int = 2
+    """While scanning, verify every this many steps regardless of the gate."""
+    max_scans: int = 10
+    """Scans per episode (the initial look-around included)."""
+    max_revisits: int = 6
+    """With no frontier left, revisit this many of the most goal-like places seen and scan there."""
     no_frontier_turns: int = 12
     """With no frontier left, turn in place this many steps before giving up (STOP)."""
 
     def __post_init__(self) -> None:
-        if self.look_around_turns < 0 or self.no_frontier_turns < 0:
-            raise ConfigError("ExploreConfig: turn counts must be >= 0")
-        if self.frontier_min_size_cells < 1 or self.max_frontier_plan_failures < 1:
+        if (
+            min(self.look_around_turns, self.no_frontier_turns, self.max_scans, self.max_revisits)
+            < 0
+        ):
+            raise ConfigError("ExploreConfig: turn, scan and revisit counts must be >= 0")
+        if self.scan_verify_every_steps < 1:
+            raise ConfigError("ExploreConfig.scan_verify_every_steps must be >= 1")
+        _positive("ExploreConfig", "scan_spacing_m", self.scan_spacing_m, zero_ok=True)
+        if self.max_frontier_plan_failures < 1 or self.frontier_every_steps < 1:
             raise ConfigError(
-                "ExploreConfig: frontier_min_size_cells and max_frontier_plan_failures must be >= 1"
+                "ExploreConfig: max_frontier_plan_failures and frontier_every_steps must be >= 1"
             )
+        _positive("ExploreConfig", "frontier_min_size_m", self.frontier_min_size_m, zero_ok=True)
+        if self.max_frontier_distance_m is not None:
+            _positive("ExploreConfig", "max_frontier_distance_m", self.max_frontier_distance_m)
         _positive("ExploreConfig", "frontier_reached_m", self.frontier_reached_m)
 
 
@@ -148,6 +174,11 @@ class CascadeConfig:
     """An estimate inside an obstacle is moved to the nearest traversable cell within this, or rejected."""
     max_plan_failures: int = 8
     """Consecutive planning failures toward the estimate before it is dropped (back to EXPLORE)."""
+    short_window_fallback: bool = False
+    """When the long window is rejected, try the verification's own registration.
+    Off by default: measured with the weight-free backend, the long window's
+    rejections were mostly right (the short window had registered a repeated
+    texture 3 m away with high confidence)."""
     gate_always_open: bool = False
     """Ignore S_rel and verify whenever the cooldown allows (an ablation; costs many calls)."""
 
@@ -176,6 +207,13 @@ class ApproachConfig:
     """Continuous mode: close enough to the estimated yaw to STOP."""
     discrete_stop_m: float = 0.2
     """Discrete mode: stop approaching once no forward step gets closer and within this."""
+    confirm_on_arrival: bool = True
+    """Before STOP, check that the goal registers where the agent stands (one more call);
+    if not, drop the estimate and explore on."""
+    confirm_tolerance_m: float = 0.5
+    """The arrival check passes when the goal registers within this of the agent."""
+    max_confirmations: int = 3
+    """Arrival checks per episode; after that the agent stops without checking."""
     max_align_steps: int = 12
     """Heading-alignment steps before STOP regardless."""
     max_approach_steps: int = 150
@@ -189,6 +227,9 @@ class ApproachConfig:
             "discrete_stop_m",
         ):
             _positive("ApproachConfig", name, getattr(self, name))
+        _positive("ApproachConfig", "confirm_tolerance_m", self.confirm_tolerance_m)
+        if self.max_confirmations < 0:
+            raise ConfigError("ApproachConfig.max_confirmations must be >= 0")
         if self.max_align_steps < 1 or self.max_approach_steps < 1:
             raise ConfigError("ApproachConfig: max_align_steps and max_approach_steps must be >= 1")
 
@@ -240,14 +281,16 @@ class AgentConfig:
     """Eq. 10 refinement (off for the ablation)."""
     occupancy: OccupancyMapConfig = field(default_factory=OccupancyMapConfig)
     """Obstacle / explored grids."""
-    planner: SafeFMMPlannerConfig = field(default_factory=SafeFMMPlannerConfig)
-    """Eq. 6 local planner."""
-    relevance: Any = None
-    """:class:`~anyimagenav.mapping.RelevanceMapConfig` (None: its defaults)."""
-    gate: Any = None
-    """:class:`~anyimagenav.mapping.RelevanceGateConfig` (None: its defaults)."""
-    scorer: Any = None
-    """:class:`~anyimagenav.exploration.FrontierScorerConfig` (None: its defaults)."""
+    planner: SafeFMMPlannerConfig = field(
+        default_factory=lambda: SafeFMMPlannerConfig(window_margin_m=2.0)
+    )
+    """Eq. 6 local planner (a 2 m planning window margin keeps each step cheap)."""
+    relevance: RelevanceMapConfig = field(default_factory=RelevanceMapConfig)
+    """Eq. 1-4 relevance map and the gate score it computes."""
+    gate: RelevanceGateConfig = field(default_factory=RelevanceGateConfig)
+    """When S_rel (or the view score) opens verification."""
+    scorer: FrontierScorerConfig = field(default_factory=FrontierScorerConfig)
+    """Eq. 5 weights (paper defaults) and hysteresis."""
     explore: ExploreConfig = field(default_factory=ExploreConfig)
     """Look-around and frontier handling."""
     cascade: CascadeConfig = field(default_factory=CascadeConfig)

@@ -16,6 +16,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.backends.base import FeatureMap
+from anyimagenav.exploration.scorer import FrontierScorer
+from anyimagenav.mapping.frontiers import (
+    Frontier,
+    FrontierConfig,
+    extract_frontiers,
+    heading_deviation_deg,
+)
 from anyimagenav.mapping.occupancy import OccupancyMap
 from anyimagenav.mapping.relevance import RelevanceGate, RelevanceMap
 from anyimagenav.planning.safe_fmm import SafeFMMPlanner
@@ -34,7 +41,10 @@ class Explorer:
         self.config = config
         self.relevance = RelevanceMap(config.relevance)
         self.gate = RelevanceGate(config.gate)
-        self._scorer = _make_scorer(config)
+        self._scorer = FrontierScorer(config.scorer)
+        self._frontier_cfg = FrontierConfig(min_size_m=config.explore.frontier_min_size_m)
+        self.last_frontiers: list[Frontier] = []
+        """Frontiers considered at the last :meth:`choose_target`."""
         self.reset()
 
     def reset(self) -> None:
@@ -43,9 +53,10 @@ class Explorer:
         self.gate.reset()
         self._target: NDArray[np.float64] | None = None
         self._target_failures = 0
+        self._last_extract = -(10**9)
         self._blacklist: list[tuple[float, float]] = []
-        if self._scorer is not None and hasattr(self._scorer, "reset"):
-            self._scorer.reset()
+        self._scorer.reset()
+        self.last_frontiers = []
 
     def observe(
         self, obs: Observation, feats: FeatureMap, goal_feats: FeatureMap, occupancy: OccupancyMap
@@ -62,6 +73,7 @@ class Explorer:
             self._blacklist.append((float(self._target[0]), float(self._target[1])))
         self._target = None
         self._target_failures = 0
+        self._scorer.reset()
 
     def mark_reached(self) -> None:
         """The current target was reached: drop it (and never pick it again)."""
@@ -83,63 +95,50 @@ class Explorer:
         xy: NDArray[np.float64],
         yaw: float,
         obstacles: NDArray[np.bool_],
+        step: int = 0,
     ) -> NDArray[np.float64] | None:
-        """The frontier waypoint to pursue, or None when no frontier is left."""
-        cands = self._candidates(occupancy, planner, xy, yaw, obstacles)
-        if not cands:
+        """The frontier waypoint to pursue (Eq. 5 with hysteresis), or None when none is left.
+
+        Frontiers are re-extracted and re-scored every ``explore.frontier_every_steps``
+        steps (each extraction costs a geodesic field over the map), or at once
+        when the current target was dropped.
+        """
+        every = self.config.explore.frontier_every_steps
+        if self._target is not None and step - self._last_extract < every:
+            return self._target
+        self._last_extract = step
+        spec = occupancy.spec
+        traversable = occupancy.traversable & ~obstacles
+        dist = planner.distance_from(
+            obstacles, spec, xy, max_distance_m=self.config.explore.max_frontier_distance_m
+        )
+        rel = self.relevance.values_on(spec) if self.relevance.has_grid else None
+        fronts = extract_frontiers(
+            occupancy.explored,
+            traversable,
+            spec,
+            relevance=rel,
+            distance_field=dist,
+            config=self._frontier_cfg,
+        )
+        fronts = [
+            f
+            for f in fronts
+            if math.isfinite(f.distance_m) and not self._blacklisted(f.waypoint_xy, 0.5)
+        ]
+        self.last_frontiers = fronts
+        if not fronts:
+            self._target = None
+            self._scorer.reset()
+            return None
+        choice = self._scorer.select(
+            fronts, xy, heading_deviation_deg=heading_deviation_deg(xy, yaw, fronts)
+        )
+        if choice.frontier is None:
             self._target = None
             return None
-        if self._target is not None:
-            # Keep the current target while it is still a frontier (hysteresis).
-            for c in cands:
-                if math.hypot(c[0] - self._target[0], c[1] - self._target[1]) < 0.5:
-                    self._target = c
-                    return c
-        self._target = cands[0]
-        self._target_failures = 0
-        return self._target
-
-    def _candidates(
-        self,
-        occupancy: OccupancyMap,
-        planner: SafeFMMPlanner,
-        xy: NDArray[np.float64],
-        yaw: float,
-        obstacles: NDArray[np.bool_],
-    ) -> list[NDArray[np.float64]]:
-        """Frontier waypoints, best first (Eq. 5 order), blacklist removed."""
-        from scipy import ndimage
-
-        spec = occupancy.spec
-        explored = occupancy.explored
-        free = occupancy.traversable & ~obstacles
-        frontier = explored & free & ndimage.binary_dilation(~explored)
-        frontier &= ~obstacles
-        labels, n = ndimage.label(frontier, structure=np.ones((3, 3), bool))
-        if n == 0:
-            return []
-        sizes = ndimage.sum(np.ones_like(labels), labels, index=np.arange(1, n + 1))
-        dist = planner.distance_from(obstacles, spec, xy)
-        out: list[tuple[float, NDArray[np.float64]]] = []
-        g = self.relevance.values_on(spec) if self.relevance.has_grid else np.zeros(spec.shape)
-        for lab in range(1, n + 1):
-            if sizes[lab - 1] < self.config.explore.frontier_min_size_cells:
-                continue
-            rr, cc = np.nonzero(labels == lab)
-            d = dist[rr, cc]
-            if not np.isfinite(d).any():
-                continue
-            k = int(np.nanargmin(np.where(np.isfinite(d), d, np.inf)))
-            p = spec.cell_to_world(np.array([rr[k], cc[k]]))
-            p = np.asarray(p, dtype=np.float64).reshape(2)
-            if self._blacklisted(p, 0.5):
-                continue
-            rel = float(g[rr, cc].max())
-            score = rel * 2.0 - float(d[k]) * 0.1 + 0.01 * float(sizes[lab - 1])
-            out.append((score, p))
-        out.sort(key=lambda t: -t[0])
-        return [p for _, p in out]
-
-
-def _make_scorer(config: AgentConfig) -> object | None:
-    return None
+        target = np.asarray(choice.frontier.waypoint_xy, dtype=np.float64)
+        if self._target is None or float(np.hypot(*(target - self._target))) > 0.5:
+            self._target_failures = 0
+        self._target = target
+        return target

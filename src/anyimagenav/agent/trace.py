@@ -56,6 +56,8 @@ class StepRecord:
     """Agent (camera) yaw."""
     s_rel: float | None = None
     """Semantic proximity score S_rel(t) (None if the relevance step failed)."""
+    gate_score: float | None = None
+    """The view score the gate compared (the mutual-NN fraction by default)."""
     gate_open: bool = False
     """Whether S_rel passed the gate this step."""
     s_conf: float | None = None

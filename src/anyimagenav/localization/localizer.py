@@ -246,11 +246,41 @@ class LastMeterLocalizer:
                 f"geometry backend {getattr(self.backend, 'name', '?')!r} failed in "
                 f"localization: {exc!r}"
             ) from exc
-        if not isinstance(pred, MultiViewPrediction) or pred.n_views != len(views):
+        return self.localize_prediction(frames, pred)
+
+    def localize_prediction(
+        self, long_window: Sequence[Observation], prediction: MultiViewPrediction
+    ) -> LocalizationResult:
+        """The alignment half of :meth:`localize`, on a prediction already made.
+
+        Use it to reuse a backend output, e.g. the verifier's on the short
+        window (views = the frames in order, then the goal). No backend call.
+
+        Args:
+            long_window: The frames the prediction was made on, in the same order.
+            prediction: The backend's output for those frames plus the goal (last).
+
+        Returns:
+            As :meth:`localize`.
+
+        Raises:
+            BackendError: The prediction has the wrong number of views or non-finite poses.
+        """
+        cfg = self.config
+        frames = list(long_window)
+        pred = prediction
+        n_expected = len(frames) + 1
+        if not isinstance(pred, MultiViewPrediction) or pred.n_views != n_expected:
             got = pred.n_views if isinstance(pred, MultiViewPrediction) else type(pred).__name__
-            raise BackendError(f"geometry backend returned {got} views for {len(views)} inputs")
+            raise BackendError(f"geometry backend returned {got} views for {n_expected} inputs")
         if not np.all(np.isfinite(pred.world_from_cam)):
             raise BackendError("geometry backend returned non-finite poses")
+        if len(frames) < cfg.min_views:
+            return LocalizationResult(
+                accepted=False,
+                reason=f"{len(frames)} keyframes < min_views {cfg.min_views}",
+                prediction=pred,
+            )
         k = len(frames)
         ref = np.stack([f.world_from_cam for f in frames])
         spread = position_spread(ref[:, :3, 3])
