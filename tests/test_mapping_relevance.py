@@ -20,6 +20,7 @@ from anyimagenav.mapping import (
     RelevanceMap,
     RelevanceMapConfig,
     best_match_relevance,
+    calibrate_rays,
     column_max_depth,
     cone_mask,
     dense_relevance,
@@ -136,7 +137,9 @@ def test_relevance_map_update_and_fusion_end_to_end() -> None:
     k = CameraIntrinsics.from_hfov(8, 4, 90.0)
     depth = np.full((4, 8), 3.0, dtype=np.float32)
     obs = Observation(np.zeros((4, 8, 3), np.uint8), depth, POSE, k)
-    rel = RelevanceMap(RelevanceMapConfig(sigma_h_fraction=0.25), spec=SPEC)  # sigma = 1 row
+    rel = RelevanceMap(
+        RelevanceMapConfig(sigma_h_fraction=0.25, calibration="none"), spec=SPEC
+    )  # sigma = 1 row; the paper's uncalibrated rays
     rel.update(obs, np.ones((4, 4)))
     w_max = math.exp(-0.125)
     cell = at(SPEC, 2.0, 0.0)
@@ -155,7 +158,7 @@ def test_relevance_map_update_and_fusion_end_to_end() -> None:
     rel.update(obs, np.ones((4, 4)))
     assert rel.confidence[edge] == pytest.approx(0.25 + 0.75 * float(m))
     # "ray" fusion stores s without the cone mask.
-    ray = RelevanceMap(RelevanceMapConfig(fusion_value="ray"), spec=SPEC)
+    ray = RelevanceMap(RelevanceMapConfig(fusion_value="ray", calibration="none"), spec=SPEC)
     ray.update(obs, np.ones((4, 4)))
     assert ray.value[edge] == pytest.approx(w_max)
 
@@ -166,7 +169,7 @@ def test_relevance_map_follows_occupancy_grid_and_explored_mask() -> None:
     obs = Observation(np.zeros((24, 32, 3), np.uint8), depth, POSE, k)
     occ = OccupancyMap()
     occ.update(obs)
-    rel = RelevanceMap()
+    rel = RelevanceMap(RelevanceMapConfig(calibration="none"))
     rel.update(obs, np.ones((6, 8)), occupancy=occ)
     assert rel.spec == occ.spec
     assert (rel.value[~occ.explored] == 0).all()
@@ -227,10 +230,39 @@ def test_update_from_features_sets_gate_score() -> None:
     rel.update(obs, current=_fm(cur), goal=_fm(cur))
     assert rel.last_gate_score == pytest.approx(1.0)
     assert rel.s_rel == pytest.approx(1.0, abs=1e-6)
-    rel2 = RelevanceMap(RelevanceMapConfig(gate_score="s_rel", form="positional"), spec=SPEC)
+    rel2 = RelevanceMap(
+        RelevanceMapConfig(gate_score="s_rel", form="positional", calibration="none"), spec=SPEC
+    )
     rel2.update(obs, current=_fm(cur), goal=_fm(-cur))
     assert rel2.s_rel == pytest.approx(-1.0, abs=1e-6) and rel2.last_gate_score == rel2.s_rel
     assert rel2.value.max() == 0.0  # negatives are clipped before projection
+
+
+# ---------------------------------------------------------------- calibration
+def test_goal_quantile_calibration_by_hand() -> None:
+    hist = np.arange(101, dtype=float)  # median 50, 95th percentile 95
+    np.testing.assert_allclose(
+        calibrate_rays(np.array([10.0, 50.0, 72.5, 95.0, 120.0]), hist), [0, 0, 0.5, 1, 1]
+    )
+    np.testing.assert_allclose(calibrate_rays(np.array([1.0, 2.0]), np.ones(5)), [0.0, 1.0])
+    # In the map: a constant scene calibrates to 0; a column that stands out reaches 1.
+    k = CameraIntrinsics.from_hfov(8, 4, 90.0)
+    obs = Observation(np.zeros((4, 8, 3), np.uint8), np.full((4, 8), 3.0, np.float32), POSE, k)
+    rel = RelevanceMap(spec=SPEC)
+    for _ in range(5):
+        rel.update(obs, np.full((4, 8), 0.9))
+    assert rel.value.max() == 0.0 and rel.last_raw_rays is not None
+    hot = np.full((4, 8), 0.9)
+    hot[:, 3] = 0.99
+    rel.update(obs, hot)
+    assert rel.last_rays is not None and rel.last_rays.tolist() == [0, 0, 0, 1, 0, 0, 0, 0]
+    assert rel.value.max() > 0
+
+
+def test_gate_fallback_table() -> None:
+    assert RelevanceGateConfig.for_backend("handcrafted").fallback_theta == 0.22
+    assert RelevanceGateConfig.for_backend("efficientnet-lite0", quantile=0.9).quantile == 0.9
+    assert RelevanceGateConfig.for_backend("someone-elses").fallback_theta == 0.25
 
 
 # ---------------------------------------------------------------- the gate

@@ -67,8 +67,11 @@ class FrontierScorerConfig:
     w_e: float = 0.10
     """Weight of the coverage term ``E_norm``."""
     theta_relev: float = 0.75
-    """``S_norm = min(S / theta_relev, 1)``. In the units of ``G``: the default suits
-    best-match cosine relevance clipped at 0 (``RelevanceMapConfig`` defaults)."""
+    """``S_norm = min(S / theta_relev, 1)``, in the units of ``G``. The default suits the
+    calibrated map (``RelevanceMapConfig.calibration="goal_quantile"``, G in [0, 1], 1 =
+    above this goal's 95th percentile). Raw best-match cosines (``calibration="none"``)
+    sit at 0.78-0.97 for views far from the goal, so any theta below that saturates
+    S_norm at 1 for every frontier and the efficiency terms of Eq. 5 vanish."""
     min_distance_m: float = 0.05
     """``D`` is clamped below at this (one cell) before ``1 / D``."""
     std_epsilon: float = 1e-9

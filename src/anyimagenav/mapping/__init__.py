@@ -16,11 +16,13 @@ from anyimagenav.mapping.frontiers import (
 from anyimagenav.mapping.grid import GridSpec, embed
 from anyimagenav.mapping.occupancy import OccupancyMap, OccupancyMapConfig
 from anyimagenav.mapping.relevance import (
+    GATE_FALLBACK_THETA,
     ProjectedCone,
     RelevanceGate,
     RelevanceGateConfig,
     RelevanceMap,
     RelevanceMapConfig,
+    calibrate_rays,
     column_max_depth,
     cone_mask,
     fuse_confidence_weighted,
@@ -38,6 +40,7 @@ from anyimagenav.mapping.similarity import (
 )
 
 __all__ = [
+    "GATE_FALLBACK_THETA",
     "Frontier",
     "FrontierConfig",
     "GridSpec",
@@ -50,6 +53,7 @@ __all__ = [
     "RelevanceMapConfig",
     "best_match_and_mutual_nn",
     "best_match_relevance",
+    "calibrate_rays",
     "column_max_depth",
     "cone_mask",
     "dense_relevance",

@@ -26,7 +26,9 @@ z-depth, which is the geometrically consistent reading; ``"radial"`` compares
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -51,12 +53,14 @@ from anyimagenav.mapping.similarity import (
 from anyimagenav.types import CameraIntrinsics, Observation
 
 __all__ = [
+    "GATE_FALLBACK_THETA",
     "GateScore",
     "ProjectedCone",
     "RelevanceGate",
     "RelevanceGateConfig",
     "RelevanceMap",
     "RelevanceMapConfig",
+    "calibrate_rays",
     "column_max_depth",
     "cone_mask",
     "fuse_confidence_weighted",
@@ -66,6 +70,7 @@ __all__ = [
 ]
 
 GateScore = Literal["s_rel", "mutual_nn"]
+Calibration = Literal["none", "goal_quantile"]
 FusionValue = Literal["cone", "ray"]
 Truncation = Literal["forward", "radial"]
 
@@ -100,6 +105,32 @@ def row_weighted_max(relevance: NDArray[np.floating], sigma_rows: float) -> NDAr
     s = _check_relevance(relevance)
     w = gaussian_row_weights(s.shape[0], sigma_rows)
     return np.asarray((w[:, None] * s).max(axis=0))
+
+
+def calibrate_rays(
+    rays: NDArray[np.floating],
+    history: NDArray[np.floating],
+    quantiles: tuple[float, float] = (0.5, 0.95),
+) -> NDArray[np.float64]:
+    """Per-goal calibration of ray values: ``clip((s - q_lo) / (q_hi - q_lo), 0, 1)``.
+
+    ``q_lo`` and ``q_hi`` are quantiles of ``history`` (this goal's earlier ray
+    values, the current ones included). Why: raw best-match cosines sit high
+    for *every* view -- measured on the built-in procedural apartments, the
+    per-view max is 0.97 (median, hand-crafted features) and 0.78
+    (EfficientNet-Lite0) for views > 4 m from the goal -- so
+    ``S_norm = min(S / theta_relev, 1)`` of Eq. 5 saturates at 1 for every
+    frontier and the efficiency terms vanish. Calibrated, a typical ray is 0
+    and only rays above this goal's 95th percentile reach 1, whatever the
+    backend. When ``q_hi == q_lo`` (constant history), rays above it are 1,
+    the rest 0.
+    """
+    s = np.asarray(rays, dtype=np.float64)
+    lo_q, hi_q = np.quantile(np.asarray(history, dtype=np.float64), quantiles)
+    span = float(hi_q - lo_q)
+    if span <= 1e-12:
+        return np.asarray((s > hi_q).astype(np.float64))
+    return np.asarray(np.clip((s - lo_q) / span, 0.0, 1.0))
 
 
 # ---------------------------------------------------------------------- Eq. 3
@@ -297,6 +328,15 @@ class RelevanceMapConfig:
     """VLFM's rule: new confidence below this and below the old one is ignored."""
     mask_unexplored: bool = True
     """With an occupancy map given, zero G and its confidence outside the explored area (VLFM)."""
+    calibration: Calibration = "goal_quantile"
+    """``"none"``: project the rays of Eq. 2 as they are (the paper). ``"goal_quantile"``
+    (default): map each ray value through this goal's own history of ray values,
+    ``clip((s - q_low) / (q_high - q_low), 0, 1)``; see :func:`calibrate_rays`."""
+    calibration_quantiles: tuple[float, float] = (0.5, 0.95)
+    """``(q_low, q_high)`` of the calibration: the median ray maps to 0, the 95th
+    percentile to 1."""
+    calibration_history: int = 200
+    """Frames of ray values kept for the calibration (the current frame included)."""
     gate_score: GateScore = "mutual_nn"
     """Which view score :attr:`RelevanceMap.last_gate_score` reports when features are given."""
     initial_size_m: float = 24.0
@@ -313,6 +353,13 @@ class RelevanceMapConfig:
             raise ConfigError(f"RelevanceMapConfig.truncation: unknown {self.truncation!r}")
         if self.fusion_value not in ("cone", "ray"):
             raise ConfigError(f"RelevanceMapConfig.fusion_value: unknown {self.fusion_value!r}")
+        if self.calibration not in ("none", "goal_quantile"):
+            raise ConfigError(f"RelevanceMapConfig.calibration: unknown {self.calibration!r}")
+        lo, hi = self.calibration_quantiles
+        if not 0 <= lo < hi <= 1:
+            raise ConfigError("RelevanceMapConfig.calibration_quantiles: need 0 <= low < high <= 1")
+        if self.calibration_history < 1:
+            raise ConfigError("RelevanceMapConfig.calibration_history must be >= 1")
         if self.gate_score not in ("s_rel", "mutual_nn"):
             raise ConfigError(f"RelevanceMapConfig.gate_score: unknown {self.gate_score!r}")
         for name in ("temperature", "sigma_h_fraction", "max_depth_m", "initial_size_m", "cell_m"):
@@ -358,6 +405,11 @@ class RelevanceMap:
         """The last ``d_t`` (W',) from Eq. 4."""
         self.s_rel: float = 0.0
         """``S_rel(t) = max_{i,j} S_t^(i,j)`` of the last update (paper Sec. 3.3)."""
+        self.last_raw_rays: NDArray[np.float64] | None = None
+        """The last ``s_t`` before calibration (equal to ``last_rays`` without it)."""
+        self._ray_history: deque[NDArray[np.float64]] = deque(
+            maxlen=self.config.calibration_history
+        )
         self.last_gate_score: float = 0.0
         """The configured gate score of the last update (``s_rel`` or the mutual-NN fraction)."""
 
@@ -479,6 +531,12 @@ class RelevanceMap:
         spec = self.spec
 
         rays = row_weighted_max(s, cfg.sigma_h_fraction * s.shape[0])  # Eq. 2
+        self.last_raw_rays = rays
+        if cfg.calibration == "goal_quantile":
+            self._ray_history.append(rays)
+            rays = calibrate_rays(
+                rays, np.concatenate(self._ray_history), cfg.calibration_quantiles
+            )
         depth = column_max_depth(observation.depth_m, s.shape[1], cfg.max_depth_m)  # Eq. 4
         cone = project_relevance(
             rays,
@@ -529,6 +587,17 @@ def _check_relevance(relevance: object) -> NDArray[np.float64]:
 
 
 # ---------------------------------------------------------------------- the gate
+GATE_FALLBACK_THETA: dict[str, float] = {
+    # The 95th percentile of the mutual-NN fraction over views > 4 m from the goal,
+    # measured on the built-in procedural apartments (4 scenes, 24 goals, 216 far
+    # and 144 near views, 256 x 256): a 5 % false-gate rate before the per-goal
+    # history exists. ROC AUC near (0.5-2 m) vs far: 0.88 and 0.84.
+    "handcrafted": 0.22,
+    "efficientnet-lite0": 0.27,
+}
+"""Per-backend ``fallback_theta`` for the mutual-NN gate score (see :class:`RelevanceGateConfig`)."""
+
+
 @dataclass(frozen=True, slots=True)
 class RelevanceGateConfig:
     """Settings of :class:`RelevanceGate` (DESIGN.md section 3)."""
@@ -545,6 +614,15 @@ class RelevanceGateConfig:
     """Threshold before enough history exists; set it per backend and score."""
     absolute_theta: float = 0.0014
     """The paper's theta on ``S_rel`` (meaningful only for a sum-to-1 normalisation)."""
+
+    @classmethod
+    def for_backend(cls, name: str, **changes: object) -> RelevanceGateConfig:
+        """The quantile gate with ``fallback_theta`` from :data:`GATE_FALLBACK_THETA`.
+
+        Unknown names keep the generic default (0.25). ``changes`` override fields.
+        """
+        theta = GATE_FALLBACK_THETA.get(name, 0.25)
+        return dataclasses.replace(cls(fallback_theta=theta), **changes)  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
         if self.mode not in ("quantile", "absolute"):
