@@ -22,6 +22,13 @@ Writes DIR/comparison.md and DIR/comparison.json (default DIR = out/05_swap_back
 
 from __future__ import annotations
 
+import os
+
+# One thread for torch (and BLAS), set before anything imports them. On a small machine,
+# torch's intra-op threads spin against open3d's ray casting: measured here, EfficientNet
+# took 0.8 s per frame with 2 threads on 2 busy cores and 0.07 s with 1.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 import argparse
 import json
 import time
