@@ -273,6 +273,9 @@ def test_ray_executor_agrees_on_a_local_two_cpu_cluster(tmp_path: Path) -> None:
     existed = home.exists()
     evaluate(eps, tmp_path / "r", runner=SYN, executor="ray", workers=2, progress=False)
     assert _by_id(tmp_path / "s/results.jsonl") == _by_id(tmp_path / "r/results.jsonl")
+    # A second local cluster in the same process (Ray caches its auth token per process).
+    evaluate(eps[:2], tmp_path / "r2", runner=SYN, executor="ray", workers=1, progress=False)
+    assert len(read_results(tmp_path / "r2/results.jsonl")) == 2
     assert home.exists() == existed  # our local cluster writes no token to the home dir
 
 

@@ -230,6 +230,17 @@ def _check_reachable(address: str, timeout_s: float = 3.0) -> None:
         raise EvalError(f"cannot reach the Ray cluster at {address!r} ({exc})") from exc
 
 
+# One token per process: Ray's driver caches the first token it reads, so a second
+# local cluster in the same process must be started with the same one.
+_RAY_TOKEN: dict[str, str] = {}
+
+
+def _local_ray_token() -> str:
+    if "token" not in _RAY_TOKEN:
+        _RAY_TOKEN["token"] = secrets.token_hex(32)
+    return _RAY_TOKEN["token"]
+
+
 class RayExecutor(_Closing):
     """One Ray actor per worker, each importing the runner itself.
 
@@ -274,7 +285,7 @@ class RayExecutor(_Closing):
         else:
             env = dict(WORKER_ENV)
             if "RAY_AUTH_TOKEN" not in os.environ and "RAY_AUTH_TOKEN_PATH" not in os.environ:
-                env["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
+                env["RAY_AUTH_TOKEN"] = _local_ray_token()
             self._saved_env = {k: os.environ.get(k) for k in env}
             for k, v in env.items():
                 os.environ.setdefault(k, v)
