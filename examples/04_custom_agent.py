@@ -20,6 +20,7 @@ import json
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -45,6 +46,7 @@ from anyimagenav.mapping import (
     heading_deviation_deg,
 )
 from anyimagenav.planning import SafeFMMPlanner
+from anyimagenav.sim import ImageNavEpisode, Simulator
 from anyimagenav.types import CameraIntrinsics, Observation
 
 FrontierRule = Callable[[Sequence[Frontier], np.ndarray, float], "Frontier | None"]
@@ -163,7 +165,7 @@ class MyAgent:
         return plan.action if plan.ok and not plan.reached else DiscreteAction.TURN_LEFT
 
 
-def run(agent: MyAgent, sim, episode, max_steps: int) -> dict[str, object]:
+def run(agent: MyAgent, sim: Simulator, episode: ImageNavEpisode, max_steps: int) -> dict[str, Any]:
     """A plain loop over the simulator, scored with the paper's metrics (Sec. 3.1)."""
     obs = sim.reset(episode)
     goal = sim.goal_image()
@@ -228,7 +230,7 @@ def main() -> None:
     )
     sim = MeshSimulator(scene, sim_config)
     rules = {"nearest": lambda: nearest_frontier, "paper": paper_rule}
-    results: dict[str, list[dict[str, object]]] = {}
+    results: dict[str, list[dict[str, Any]]] = {}
     for name in args.rules.split(","):
         if name not in rules:
             raise SystemExit(f"unknown rule {name!r}; choose from {sorted(rules)}")

@@ -48,7 +48,8 @@ def _thumbnail(rgb: np.ndarray, size: int = 16) -> np.ndarray:
     small = grey[:h, :w].reshape(size, h // size, size, w // size).mean(axis=(1, 3))
     small -= small.mean()
     norm = float(np.linalg.norm(small))
-    return small / norm if norm > 0 else small
+    out: np.ndarray = small / norm if norm > 0 else small
+    return out
 
 
 class NearestKeyframeGeometry:

@@ -18,6 +18,7 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 from anyimagenav.agent import AgentConfig, AnyImageNavAgent, run_episode
 from anyimagenav.sim import (
@@ -76,7 +77,7 @@ def main() -> None:
     )
     save_episodes(episodes, args.out / "episodes.json")
     sim = MeshSimulator(scene, sim_config)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for ep in episodes:
         agent = AnyImageNavAgent(AgentConfig(max_steps=args.max_steps))
         r = run_episode(sim, ep, agent, success_distance_m=1.0)  # the papers' 1.0 m, explicit
