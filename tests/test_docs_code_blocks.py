@@ -177,3 +177,25 @@ def test_python_blocks_run(page: Path, tmp_path: Path) -> None:
         f"{rel}: a python block failed (mark it <!-- not-runnable: reason --> if it "
         f"cannot run here)\n{proc.stderr[-4000:]}"
     )
+
+
+def _nav_pages(node: object) -> list[str]:
+    if isinstance(node, str):
+        return [node]
+    if isinstance(node, list):
+        return [p for item in node for p in _nav_pages(item)]
+    if isinstance(node, dict):
+        return [p for value in node.values() for p in _nav_pages(value)]
+    return []
+
+
+def test_every_docs_page_is_in_the_nav() -> None:
+    """mkdocs only mentions pages left out of the nav; readers would never find them."""
+    yaml = pytest.importorskip("yaml")
+    config = yaml.safe_load((ROOT / "mkdocs.yml").read_text(encoding="utf-8"))
+    listed = set(_nav_pages(config.get("nav", [])))
+    pages_on_disk = {str(p.relative_to(ROOT / "docs")) for p in (ROOT / "docs").rglob("*.md")}
+    assert not pages_on_disk - listed, (
+        f"add to the nav in mkdocs.yml: {sorted(pages_on_disk - listed)}"
+    )
+    assert not listed - pages_on_disk, f"in the nav but missing: {sorted(listed - pages_on_disk)}"
