@@ -31,6 +31,7 @@ _FRONTIER = (0, 190, 210)
 _AGENT = (220, 30, 30)
 _ESTIMATE = (250, 140, 0)
 _GOAL = (20, 160, 40)
+_RELEVANCE = (200, 40, 160)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -44,7 +45,8 @@ class BevLayers:
     obstacles: NDArray[np.bool_] | None = None
     """(rows, cols) obstacle cells."""
     relevance: NDArray[np.floating] | None = None
-    """(rows, cols) goal relevance (any scale; min-max normalised over explored cells)."""
+    """(rows, cols) goal relevance (any scale; min-max normalised over explored cells),
+    drawn as a magenta tint: the stronger, the more relevant."""
     frontiers_xy: NDArray[np.float64] | None = None
     """(N, 2) frontier points in world metres."""
     path_xy: NDArray[np.float64] | None = None
@@ -111,9 +113,11 @@ def render_bev(
         if mask.any():
             lo, hi = float(rel[mask].min()), float(rel[mask].max())
             norm = np.zeros(shape) if hi <= lo else np.clip((rel - lo) / (hi - lo), 0.0, 1.0)
-            heat = cv2.applyColorMap((norm * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)[..., ::-1]
-            # Light tint: relevance shows, walls and the path stay readable.
-            blend = (0.55 * img + 0.45 * heat).astype(np.uint8)
+            # Relevance as a magenta tint whose strength follows the value: low
+            # relevance stays white (free space), walls and the path stay readable.
+            alpha = (0.75 * norm)[..., None]
+            tint = np.asarray(_RELEVANCE, dtype=np.float64)
+            blend = ((1.0 - alpha) * img + alpha * tint).round().astype(np.uint8)
             img[mask] = blend[mask]
     if obstacles is not None:
         known |= obstacles.astype(bool)
@@ -183,7 +187,8 @@ def legend(width: int) -> NDArray[np.uint8]:
     """A one-line colour legend strip for :func:`render_bev` pictures."""
     img = np.full((22, width, 3), 255, dtype=np.uint8)
     items = [("agent", _AGENT), ("estimate", _ESTIMATE), ("goal (GT)", _GOAL),
-             ("frontier", _FRONTIER), ("path", _PATH), ("obstacle", _OBSTACLE)]  # fmt: skip
+             ("frontier", _FRONTIER), ("path", _PATH), ("obstacle", _OBSTACLE),
+             ("relevance", _RELEVANCE)]  # fmt: skip
     cv2 = cv2_module()
     x = 6
     for label, color in items:
