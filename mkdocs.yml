@@ -3,6 +3,10 @@ site_description: Precise, last-meter image-goal navigation
 docs_dir: docs
 site_dir: site
 strict: true
+exclude_docs: |
+  _hooks/
+hooks:
+  - docs/_hooks/sphinx_roles.py
 theme:
   name: mkdocs
   navigation_depth: 3
