@@ -21,6 +21,10 @@ _INSTALL_HINTS: dict[str, str] = {
     "open3d": "pip install open3d (on a bare Debian also: apt-get install libegl1 libgl1 "
     "libx11-6 libusb-1.0-0)",
     "skfmm": "pip install scikit-fmm (needs a C++ compiler)",
+    "scipy": "pip install scipy",
+    "threadpoolctl": "pip install threadpoolctl",
+    "habitat_sim": "conda install habitat-sim -c conda-forge -c aihabitat (no wheel on PyPI)",
+    "quaternion": "pip install numpy-quaternion",
     "vggt": "pip install 'vggt @ git+https://github.com/facebookresearch/vggt' "
     "(not on the package index)",
     "pi3": "pip install 'git+https://github.com/yyfz/Pi3' (not on the package index)",
@@ -33,7 +37,8 @@ def require(module: str, *, extra: str, purpose: str) -> ModuleType:
 
     Args:
         module: Dotted module name, e.g. ``"torch"`` or ``"open3d"``.
-        extra: The anyimagenav pip extra that installs it, e.g. ``"dinov2"``.
+        extra: The anyimagenav pip extra that installs it, e.g. ``"dinov2"``; ``"core"``
+            for the core dependencies (a broken install rather than a missing extra).
         purpose: What the caller needs it for, shown in the message.
 
     Returns:
@@ -47,7 +52,10 @@ def require(module: str, *, extra: str, purpose: str) -> ModuleType:
         return importlib.import_module(module)
     except ImportError as exc:
         top = module.split(".")[0]
-        hint = _INSTALL_HINTS.get(top, f"pip install 'anyimagenav[{extra}]'")
+        default = (
+            "pip install anyimagenav" if extra == "core" else f"pip install 'anyimagenav[{extra}]'"
+        )
+        hint = _INSTALL_HINTS.get(top, default)
         raise MissingDependencyError(
             f"{purpose} needs the optional package '{top}', which could not be imported "
             f"({exc}). Install it with: {hint}"
