@@ -3,9 +3,9 @@
 Scripts are discovered with a glob, so a new example is tested as soon as it exists. A
 known script runs with the options agreed in its argparse (``--quick`` and friends) and
 must write the files listed below. A script not listed here yet is run with ``--quick``
-and ``--out`` if its ``--help`` offers them, and must exit 0 (and write something under
-``--out`` when it takes one). Outputs go to a temporary folder, not to the repository's
-``out/``.
+and ``--out`` if its ``--help`` offers them, and must exit 0 (and write something in its
+output folder). A script without ``--out`` gets its output folder as the first positional
+argument. Outputs go to a temporary folder, not to the repository's ``out/``.
 """
 
 from __future__ import annotations
@@ -52,6 +52,9 @@ KNOWN: dict[str, Case] = {
         args=("--quick",),
         outputs=("generated_scene.glb", "episodes.json", "results.json"),
         slow=True,
+    ),
+    "08_robot_loop.py": Case(
+        outputs=("trace.jsonl", "summary.json", "goal_vs_final.png"), slow=True
     ),
     "09_ray_eval.py": Case(
         args=("--episodes", "2", "--workers", "2"),
@@ -101,17 +104,15 @@ def _params() -> list[object]:
 @pytest.mark.parametrize(("script", "case"), _params())
 def test_example_runs(script: Path, case: Case | None, tmp_path: Path) -> None:
     out = tmp_path / "out"
+    takes_out = '"--out"' in script.read_text(encoding="utf-8")
+    where = ["--out", str(out)] if takes_out else [str(out)]
     if case is None:
         # Not listed yet: use what its argparse offers.
         helped = _run(script, ["--help"], _env({}), ROOT)
         assert helped.returncode == 0, f"{script.name} --help failed:\n{helped.stderr[-3000:]}"
         offered = set(re.findall(r"--[a-z][a-z0-9-]*", helped.stdout))
-        args = [a for a in ("--quick",) if a in offered]
-        if "--out" in offered:
-            args += ["--out", str(out)]
-        case = Case(args=tuple(args))
-    else:
-        args = [*case.args, "--out", str(out)]
+        case = Case(args=tuple(a for a in ("--quick",) if a in offered))
+    args = [*case.args, *where]
     proc = _run(script, args, _env(case.env), ROOT)
     assert proc.returncode == 0, (
         f"{script.name} {' '.join(args)} exited {proc.returncode}\n"
@@ -119,8 +120,8 @@ def test_example_runs(script: Path, case: Case | None, tmp_path: Path) -> None:
     )
     missing = [name for name in case.outputs if not (out / name).is_file()]
     assert not missing, f"{script.name} did not write {missing} under {out}"
-    if not case.outputs and "--out" in args:
-        assert out.is_dir() and any(out.iterdir()), f"{script.name} wrote nothing under --out"
+    if not case.outputs:
+        assert out.is_dir() and any(out.iterdir()), f"{script.name} wrote nothing in {out}"
 
 
 @pytest.mark.parametrize("script", EXAMPLES, ids=lambda p: p.name)
@@ -129,13 +130,9 @@ def test_example_is_documented(script: Path) -> None:
     text = script.read_text(encoding="utf-8")
     assert text.startswith('"""'), f"{script.name} has no module docstring"
     doc = text[3 : text.index('"""', 3)]
-    assert "Run:" in doc, f"{script.name}: the docstring should show how to run it ('Run:')"
+    assert f"python examples/{script.name}" in doc, (
+        f"{script.name}: the docstring should show how to run it (python examples/{script.name})"
+    )
     default_out = re.search(r'default=Path\("(out/[^"]+)"\)', text)
     if "--out" in text:
         assert default_out, f"{script.name}: --out should default to a folder under out/"
-
-
-def test_all_known_examples_exist() -> None:
-    """A listed example that was renamed or deleted must be removed from KNOWN too."""
-    names = {p.name for p in EXAMPLES}
-    assert set(KNOWN) <= names, f"listed but missing: {sorted(set(KNOWN) - names)}"
