@@ -12,7 +12,7 @@ frontier's geodesic distance bounds, the baseline marches and transforms the
 whole map every step. Path lengths are compared for the
 same target on the same map.
 
-Run:  python benchmarks/bench_planning.py [--steps 80] [--profile]
+Run:  python benchmarks/bench_step.py [--steps 80] [--profile]
 The final line is one JSON object with the keys ``step_median_ms``,
 ``step_p90_ms``, ``baseline_median_ms``, ``baseline_p90_ms``, ``speedup``,
 ``path_length_ratio`` (wall clock), plus ``cpu_*`` twins from the process CPU
