@@ -146,17 +146,13 @@ def main() -> None:
             f"score={choice.scores.score[i]:.3f}{mark}"
         )
 
-    # Best-match cosines are high almost everywhere (0.9+ with hand-crafted features), so
-    # stretch G between its 10th and 100th percentile over the explored area for the picture.
-    g = relevance.value
-    seen = occupancy.explored & (g > 0)
-    lo = float(np.percentile(g[seen], 10)) if seen.any() else 0.0
-    shown = np.where(seen, np.clip(g - lo, 0.0, None), 0.0)
+    # G holds calibrated relevance in [0, 1] (RelevanceMapConfig.calibration, the default):
+    # 1 where a ray beat this goal's 95th percentile. draw_map tints it by its maximum.
     picture = draw_map(
         spec,
         obstacles=occupancy.obstacles,
         explored=occupancy.explored,
-        relevance=shown,
+        relevance=relevance.value,
         frontiers=frontiers,
         scores=choice.scores.score if frontiers else None,
         chosen=choice.index,
@@ -177,8 +173,8 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     out_png = save_png(args.out / "relevance_bev.png", picture)
     print(
-        f"picture: {out_png} (red = relevance G above its 10th percentile {lo:.2f}, "
-        "magenta = chosen frontier, blue-green = other frontiers by score, red dot = true goal)"
+        f"picture: {out_png} (tint = relevance G, magenta = chosen frontier, "
+        "blue-green = other frontiers by score, red dot = true goal)"
     )
 
 

@@ -38,6 +38,7 @@ from typing import Any
 from anyimagenav.agent import AgentConfig, AnyImageNavAgent, BackendsConfig, run_episode
 from anyimagenav.backends import registry
 from anyimagenav.errors import BackendError, ConfigError, MissingDependencyError
+from anyimagenav.mapping import RelevanceGateConfig
 from anyimagenav.sim import (
     MeshSimulator,
     ProceduralScene,
@@ -104,6 +105,9 @@ def main() -> None:
                 feature_options=feature_options.get(feature, {}),
                 geometry_options=geometry_options,
             ),
+            # The gate's threshold before a goal has history is per feature backend
+            # (measured values in anyimagenav.mapping.GATE_FALLBACK_THETA).
+            gate=RelevanceGateConfig.for_backend(feature),
             max_steps=args.max_steps,
         )
         try:
