@@ -9,12 +9,16 @@ step budget so the run stays short) is evaluated by
 
 each worker with one BLAS/OpenMP thread and one ray-casting thread. Every
 executor first runs a warm-up pass (one episode per worker: imports, the scene,
-the navigability grid), then the timed pass on the set, so the numbers are the
-steady-state rate a long evaluation sees. The timed passes must agree exactly on
-every episode's metrics (checked). Target: 2 workers >= 1.7 x one worker on a
-2-core machine (the work per episode is independent, CPU-bound and single-threaded).
+the navigability grid), then ``--repeats`` timed passes on the set, interleaved
+between the executors, of which the fastest counts: the steady-state rate a long
+evaluation sees, with as little noise from other programs as possible. The timed
+passes must agree exactly on every episode's metrics (checked). Target: 2 workers
+>= 1.7 x one worker on an otherwise idle 2-core machine (episodes are independent,
+CPU-bound and single-threaded). On a machine shared with other busy programs the
+second worker gains only the CPU the others leave; the load average is printed.
 
-Run:  python benchmarks/bench_eval.py [--episodes 8] [--resolution 64x64] [--max-steps 40]
+Run:  python benchmarks/bench_eval.py [--episodes 16] [--repeats 2] [--resolution 64x64]
+      [--max-steps 40] [--no-ray]
 The final line is one JSON object with the keys ``episodes_per_min_1``,
 ``episodes_per_min_2_process``, ``episodes_per_min_2_ray``, ``speedup_process``,
 ``speedup_ray``.
@@ -24,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -36,24 +41,46 @@ from anyimagenav.eval.records import comparable, read_results
 from anyimagenav.eval.sim_episodes import generate_episode_set
 
 
-def _timed(
-    name: str, ex: Executor, warm: list[dict[str, Any]], eps: list[dict[str, Any]],
-    config: dict[str, Any], root: Path,
-) -> tuple[float, dict[str, Any]]:  # fmt: skip
+def _measure(
+    executors: dict[str, Executor], warm: dict[str, list[dict[str, Any]]],
+    eps: list[dict[str, Any]], config: dict[str, Any], root: Path, repeats: int,
+) -> tuple[dict[str, float], dict[str, dict[str, Any]]]:  # fmt: skip
+    """Best wall time per executor over ``repeats`` interleaved passes on warm workers.
+
+    Passes alternate between executors (A B C A B C ...), so a change in the load from
+    other programs hits all of them alike.
+    """
+    best = {name: float("inf") for name in executors}
     try:
-        evaluate(warm, root / f"{name}-warm", config=config, executor=ex, progress=False)
-        t0 = time.perf_counter()
-        evaluate(eps, root / name, config=config, executor=ex, progress=False)
-        wall = time.perf_counter() - t0
+        for name, ex in executors.items():
+            evaluate(warm[name], root / f"{name}-warm", config=config, executor=ex, progress=False)
+        for k in range(repeats):
+            for name, ex in executors.items():
+                t0 = time.perf_counter()
+                evaluate(eps, root / f"{name}-{k}", config=config, executor=ex, progress=False)
+                best[name] = min(best[name], time.perf_counter() - t0)
     finally:
-        ex.close()
-    recs = {r["episode_id"]: comparable(r) for r in read_results(root / name / "results.jsonl")}
-    return wall, recs
+        for ex in executors.values():
+            ex.close()
+    recs = {
+        name: {
+            r["episode_id"]: comparable(r)
+            for r in read_results(root / f"{name}-0" / "results.jsonl")
+        }
+        for name in executors
+    }
+    return best, recs
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--episodes", type=int, default=8, help="timed episodes (default 8)")
+    ap.add_argument("--episodes", type=int, default=16, help="timed episodes (default 16)")
+    ap.add_argument(
+        "--repeats",
+        type=int,
+        default=2,
+        help="timed passes per executor; the best counts (default 2)",
+    )
     ap.add_argument("--resolution", default="64x64", help="camera WxH (default 64x64)")
     ap.add_argument("--max-steps", type=int, default=40, help="step budget (default 40)")
     ap.add_argument("--no-ray", action="store_true", help="skip the Ray measurement")
@@ -69,19 +96,24 @@ def main() -> None:
         eset = load_episode_file(root / "eps.json")
         config = {"task": eset.settings}
         warm, eps = eset.records[:2], eset.records[2:]
-        rows: list[tuple[str, int, float]] = []
-        t1, r1 = _timed("process-1", ProcessExecutor(1), warm[:1], eps, config, root)
-        rows.append(("process", 1, t1))
-        t2, r2 = _timed("process-2", ProcessExecutor(2), warm, eps, config, root)
-        rows.append(("process", 2, t2))
-        agree = r1 == r2
-        t3 = float("nan")
+        executors: dict[str, Executor] = {
+            "process-1": ProcessExecutor(1),
+            "process-2": ProcessExecutor(2),
+        }
         if not args.no_ray:
-            t3, r3 = _timed("ray-2", RayExecutor(2), warm, eps, config, root)
-            rows.append(("ray", 2, t3))
-            agree = agree and r1 == r3
+            executors["ray-2"] = RayExecutor(2)
+        warm_sets = {"process-1": warm[:1], "process-2": warm, "ray-2": warm}
+        best, recs = _measure(executors, warm_sets, eps, config, root, args.repeats)
+        agree = all(r == recs["process-1"] for r in recs.values())
+    t1, t2 = best["process-1"], best["process-2"]
+    t3 = best.get("ray-2", float("nan"))
+    rows = [("process", 1, t1), ("process", 2, t2)] + ([("ray", 2, t3)] if not args.no_ray else [])
     n = len(eps)
-    print(f"{n} episodes, {w}x{h} camera, {args.max_steps} steps max, one procedural scene")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"{n} episodes, {w}x{h} camera, {args.max_steps} steps max, one procedural scene, "
+        f"best of {args.repeats} passes; load average {load:.1f} on {os.cpu_count()} CPUs"
+    )
     print("| executor | workers | wall (s) | episodes/min | speedup vs 1 |")
     print("|---|---:|---:|---:|---:|")
     for name, k, t in rows:
