@@ -164,3 +164,38 @@ def test_habitat_episode_file_with_scene_dir(tmp_path: Path) -> None:
     json.dumps(eset.records[:5], allow_nan=False)
     with pytest.raises(ConfigError, match="--scene-dir"):
         load_episode_file(GIBSON, scene_dir=tmp_path / "missing")
+
+
+def test_resolve_scene_path_drops_leading_folders(tmp_path: Path) -> None:
+    from anyimagenav.eval.sim_episodes import resolve_scene_path
+
+    (tmp_path / "gibson").mkdir()
+    (tmp_path / "gibson" / "Cantwell.glb").write_bytes(b"")
+    (tmp_path / "abc.glb").write_bytes(b"")
+    sid = "data/scene_datasets/gibson/Cantwell.glb"
+    assert resolve_scene_path(tmp_path, sid) == str(tmp_path / "gibson" / "Cantwell.glb")
+    assert resolve_scene_path(tmp_path, "hm3d/val/00800-x/abc.basis.glb") == str(
+        tmp_path / "abc.glb"
+    )
+    assert resolve_scene_path(tmp_path, "gibson/Nowhere.glb") is None
+
+
+@pytest.mark.skipif(not GIBSON.is_file(), reason="the Gibson ImageNav split is not on this machine")
+def test_eval_of_a_habitat_file_without_meshes_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("anyimagenav.sim.episodes")
+    from anyimagenav.cli import main
+
+    (tmp_path / "scenes" / "gibson").mkdir(parents=True)
+    out = tmp_path / "run"
+    assert main(["eval", "--episodes", str(GIBSON), "--out", str(out), "--scene-dir",
+                 str(tmp_path / "scenes")]) == 1  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "scene mesh files are missing" in err[0]
+    assert not out.exists()
+    (tmp_path / "scenes" / "gibson" / "Cantwell.glb").write_bytes(b"")
+    eset = load_episode_file(GIBSON, scene_dir=tmp_path / "scenes")
+    assert eset.records[0]["episode"]["scene"]["path"] == str(
+        tmp_path / "scenes/gibson/Cantwell.glb"
+    )

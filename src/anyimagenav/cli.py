@@ -201,6 +201,10 @@ def _prepare_run(args: argparse.Namespace) -> tuple[list[dict[str, Any]], dict[s
 
     eps = load_episode_file(args.episodes, scene_dir=args.scene_dir)
     records = eps.records[: args.limit] if args.limit else eps.records
+    if eps.source_format in ("habitat", "anyimagenav"):
+        from anyimagenav.eval.sim_episodes import check_scene_files
+
+        check_scene_files(records)
     runner = args.runner or DEFAULT_RUNNER
     return records, dict(eps.settings), runner
 

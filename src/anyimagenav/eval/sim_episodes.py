@@ -28,12 +28,14 @@ from anyimagenav.eval.episode_io import EpisodeSet, read_json_file
 
 __all__ = [
     "DEFAULT_SETTINGS",
+    "check_scene_files",
     "episode_from_record",
     "episode_record",
     "generate_episode_set",
     "habitat_settings",
     "load_anyimagenav_set",
     "load_habitat_set",
+    "resolve_scene_path",
 ]
 
 DEFAULT_SETTINGS: dict[str, Any] = {
@@ -148,9 +150,62 @@ def load_habitat_set(
     )
     if not eps:
         raise ConfigError(f"episode file {str(path)!r} holds no episodes")
-    return EpisodeSet(
-        [episode_record(e) for e in eps], habitat_settings(str(eps[0].task)), "habitat"
+    records = [episode_record(e) for e in eps]
+    if scene_dir is not None:
+        resolved: dict[str, str] = {}
+        for rec in records:
+            scene = rec["episode"]["scene"]
+            sid = str(rec["episode"].get("info", {}).get("scene_id") or scene.get("path"))
+            if sid not in resolved:
+                resolved[sid] = resolve_scene_path(scene_dir, sid) or str(scene["path"])
+            scene["path"] = resolved[sid]
+    return EpisodeSet(records, habitat_settings(str(eps[0].task)), "habitat")
+
+
+def resolve_scene_path(scene_dir: str | os.PathLike[str], scene_id: str) -> str | None:
+    """Find a habitat-lab ``scene_id`` under ``scene_dir``.
+
+    Tries ``scene_dir/scene_id`` and then the id with its leading folders dropped one
+    by one, so ``data/scene_datasets/gibson/Cantwell.glb`` is found as
+    ``DIR/data/scene_datasets/gibson/Cantwell.glb``, ``DIR/gibson/Cantwell.glb`` or
+    ``DIR/Cantwell.glb``; HM3D's ``*.basis.glb`` ids also match the raw ``*.glb``.
+
+    Returns:
+        The first existing path, or None.
+    """
+    parts = Path(scene_id).parts
+    names = [parts]
+    if parts and parts[-1].endswith(".basis.glb"):
+        names.append((*parts[:-1], parts[-1].replace(".basis.glb", ".glb")))
+    for variant in names:
+        for k in range(len(variant)):
+            cand = Path(scene_dir).joinpath(*variant[k:])
+            if cand.is_file():
+                return str(cand)
+    return None
+
+
+def check_scene_files(records: Sequence[Mapping[str, Any]]) -> None:
+    """Check that every mesh file the records' scenes name exists, before a run starts.
+
+    Raises:
+        ConfigError: Some are missing (the message counts them and names the first).
+    """
+    paths = sorted(
+        {
+            str(r["episode"]["scene"]["path"])
+            for r in records
+            if isinstance(r.get("episode"), Mapping)
+            and r["episode"].get("scene", {}).get("kind") == "file"
+        }
     )
+    missing = [p for p in paths if not Path(p).is_file()]
+    if missing:
+        raise ConfigError(
+            f"{len(missing)} of {len(paths)} scene mesh files are missing, e.g. {missing[0]!r}; "
+            "pass --scene-dir DIR where the habitat-lab scene_ids (e.g. gibson/Cantwell.glb) "
+            "are found"
+        )
 
 
 def generate_episode_set(
