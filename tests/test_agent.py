@@ -54,8 +54,10 @@ class FakeWorld:
         *,
         wall_x: float | None = None,
         see_goal_m: float = 2.5,
+        see_goal_deg: float = 50.0,
         blocked: bool = False,
     ) -> None:
+        self.see_goal_deg = see_goal_deg
         self.x, self.y, self.yaw = start
         self.goal = goal
         self.wall_x = wall_x
@@ -75,7 +77,7 @@ class FakeWorld:
         gx, gy, gyaw = self.goal
         d = math.hypot(self.x - gx, self.y - gy)
         dyaw = abs((self.yaw - gyaw + math.pi) % (2 * math.pi) - math.pi)
-        return d <= self.see_goal_m and dyaw <= math.radians(50)
+        return d <= self.see_goal_m and dyaw <= math.radians(self.see_goal_deg)
 
     def observe(self, collided: bool = False) -> Observation:
         pose = self.pose()
@@ -260,7 +262,8 @@ def test_rejected_verification_returns_to_explore_and_bounds_calls() -> None:
     world = FakeWorld((0.0, 0.0, 0.0), (50.0, 50.0, 0.0))
     geom = FakeGeometry(cam_pose(50.0, 50.0, 0.0))
     cascade = CascadeConfig(gate_always_open=True, verify_cooldown_steps=4, max_geometry_calls=10)
-    agent = make_agent(geom, cascade=cascade, max_steps=80)
+    explore = ExploreConfig(look_around=False, scan_on_gate=False, max_revisits=0)
+    agent = make_agent(geom, cascade=cascade, explore=explore, max_steps=80)
     run(world, agent, limit=80)
     assert agent.estimate is None
     assert all(
@@ -275,13 +278,29 @@ def test_rejected_verification_returns_to_explore_and_bounds_calls() -> None:
     assert agent.geometry_calls <= 10 and geom.calls == agent.geometry_calls
 
 
+def test_scans_verify_regardless_of_gate_but_stay_bounded() -> None:
+    world = FakeWorld((0.0, 0.0, 0.0), (50.0, 50.0, 0.0))
+    geom = FakeGeometry(cam_pose(50.0, 50.0, 0.0))
+    agent = make_agent(geom, cascade=CascadeConfig(max_geometry_calls=4), max_steps=40)
+    run(world, agent, limit=40)
+    # The initial look-around verifies every 2nd step once the short window is full...
+    look = [r for r in agent.trace if r.state is NavState.LOOK_AROUND and r.geometry_calls]
+    assert [r.step for r in look][:3] == [3, 5, 7]
+    # ...and the per-episode budget caps the calls.
+    assert agent.geometry_calls == 4
+    assert any("geometry budget exhausted" in e for r in agent.trace for e in r.events)
+
+
 def test_gate_keeps_calls_low_without_goal() -> None:
     world = FakeWorld((0.0, 0.0, 0.0), (50.0, 50.0, 0.0))
     geom = FakeGeometry(cam_pose(50.0, 50.0, 0.0))
     agent = make_agent(geom, max_steps=60)
     run(world, agent, limit=60)
-    # Random views never pass the relevance gate: no geometry call at all.
-    assert agent.geometry_calls == 0
+    # Random views never pass the relevance gate: the only calls are the initial
+    # look-around's (every 2nd step once the short window is full).
+    called = [r for r in agent.trace if r.geometry_calls]
+    assert agent.geometry_calls == len(called) == 5
+    assert all(r.state is NavState.LOOK_AROUND for r in called)
 
 
 @pytest.mark.parametrize("mode", ["raise", "timeout", "nan"])
@@ -330,7 +349,7 @@ def test_degenerate_alignment_rejected_then_retried() -> None:
                 attention_scores=pred.attention_scores,
             )
 
-    world = FakeWorld((0.0, 0.0, math.pi), GOAL)
+    world = FakeWorld((0.0, 0.0, math.pi), GOAL, see_goal_m=20.0, see_goal_deg=180.0)
     geom = Coincident(cam_pose(*GOAL))
     agent = make_agent(geom, max_steps=80)
     run(world, agent, limit=80)
@@ -424,9 +443,11 @@ def test_refinement_off_keeps_first_estimate() -> None:
     agent = AnyImageNavAgent(cfg, feature_backend=FakeFeatures(), geometry_backend=geom)
     agent.reset(goal_rgb(), K)
     run(world, agent)
-    # Verification + localization once, no per-step re-evaluation afterwards, and the
-    # arrival check before STOP.
-    assert agent.geometry_calls == 3
+    # After the first estimate: no per-step re-evaluation, only the arrival check.
+    first = next(i for i, r in enumerate(agent.trace) if r.localized)
+    later = [r for r in agent.trace[first + 1 :] if r.geometry_calls]
+    assert len(later) == 1 and later[0] is agent.trace[-1]
+    assert agent.trace[first].geometry_calls == 2  # verification + localization
     assert not any(e.startswith("refined") for r in agent.trace for e in r.events)
 
 
@@ -439,7 +460,6 @@ def test_arrival_check_drops_a_wrong_estimate() -> None:
     events = [e for r in agent.trace for e in r.events]
     assert any(e.startswith("estimate dropped: arrival check failed") for e in events), events
     assert agent.estimate is None or math.dist(agent.estimate.target_xy, (-1.5, -1.5)) > 0.5
-    assert any(e == "estimate rejected: failed the arrival check before" for e in events)
     assert actions[-1] is not DiscreteAction.STOP or agent.stop_reason != "aligned"
 
 

@@ -456,12 +456,15 @@ class AnyImageNavAgent:
                 self._align_steps = 0
             self._recovery.clear()
 
-    def _maybe_scan(self, xy: NDArray[np.float64], rec: StepRecord, why: str) -> bool:
+    def _maybe_scan(
+        self, xy: NDArray[np.float64], rec: StepRecord, why: str, *, revisit: bool = False
+    ) -> bool:
         """Start a 360 degree scan here unless one was done nearby (bounded per episode)."""
         ex = self.config.explore
-        if not ex.scan_on_gate or len(self._scans) > ex.max_scans:
+        if not revisit and (not ex.scan_on_gate or len(self._scans) > ex.max_scans):
             return False
-        if any(math.dist(p, (xy[0], xy[1])) < ex.scan_spacing_m for p in self._scans):
+        spacing = ex.revisit_spacing_m if revisit else ex.scan_spacing_m
+        if any(math.dist(p, (xy[0], xy[1])) < spacing for p in self._scans):
             return False
         self._scans.append((float(xy[0]), float(xy[1])))
         self.state = NavState.LOOK_AROUND
@@ -839,7 +842,7 @@ class AnyImageNavAgent:
             target = self._revisit
             if float(np.hypot(*(target - xy))) <= ex.frontier_reached_m:
                 self._revisit = None
-                if self._maybe_scan(xy, rec, "revisiting a goal-like place"):
+                if self._maybe_scan(xy, rec, "revisiting a goal-like place", revisit=True):
                     self._look_turns_left -= 1
                     rec.states.append(NavState.LOOK_AROUND)
                     return self._turn(math.radians(self.config.actions.turn_deg))
@@ -847,7 +850,7 @@ class AnyImageNavAgent:
             plan = self._plan(xy, yaw, target, rec)
             if plan is not None and plan.ok and plan.reached:
                 self._revisit = None
-                if self._maybe_scan(xy, rec, "revisiting a goal-like place"):
+                if self._maybe_scan(xy, rec, "revisiting a goal-like place", revisit=True):
                     self._look_turns_left -= 1
                     rec.states.append(NavState.LOOK_AROUND)
                     return self._turn(math.radians(self.config.actions.turn_deg))
@@ -862,7 +865,7 @@ class AnyImageNavAgent:
         return None
 
     def _best_unscanned_place(self) -> NDArray[np.float64] | None:
-        spacing = self.config.explore.scan_spacing_m
+        spacing = self.config.explore.revisit_spacing_m
         best: tuple[float, tuple[float, float]] | None = None
         for r in self.trace:
             if r.gate_score is None:

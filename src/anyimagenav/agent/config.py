@@ -128,8 +128,10 @@ class ExploreConfig:
     """While scanning, verify every this many steps regardless of the gate."""
     max_scans: int = 10
     """Scans per episode (the initial look-around included)."""
-    max_revisits: int = 6
+    max_revisits: int = 10
     """With no frontier left, revisit this many of the most goal-like places seen and scan there."""
+    revisit_spacing_m: float = 0.75
+    """Revisited places are at least this far from every earlier scan."""
     no_frontier_turns: int = 12
     """With no frontier left, turn in place this many steps before giving up (STOP)."""
 
@@ -142,6 +144,7 @@ class ExploreConfig:
         if self.scan_verify_every_steps < 1:
             raise ConfigError("ExploreConfig.scan_verify_every_steps must be >= 1")
         _positive("ExploreConfig", "scan_spacing_m", self.scan_spacing_m, zero_ok=True)
+        _positive("ExploreConfig", "revisit_spacing_m", self.revisit_spacing_m, zero_ok=True)
         if self.max_frontier_plan_failures < 1 or self.frontier_every_steps < 1:
             raise ConfigError(
                 "ExploreConfig: max_frontier_plan_failures and frontier_every_steps must be >= 1"
