@@ -32,10 +32,7 @@ PAGE_TIMEOUT_S = 120
 
 # Pages whose owners still have to mark their non-runnable blocks. Remove an entry as soon
 # as the page is fixed (the test then runs it like every other page).
-PENDING: dict[str, str] = {
-    "docs/backends.md": "blocks at lines 21, 58 and 295 need weights, VGGT or a package "
-    "'my_pkg'; they need <!-- not-runnable: reason --> markers (page owner: backends)",
-}
+PENDING: dict[str, str] = {}
 
 
 @dataclass(frozen=True)
