@@ -69,21 +69,8 @@ def test_run_is_complete_and_bounded(e2e: dict[str, Any]) -> None:
     assert all(r["failure"] is None for r in e2e["records"] if r["success"])
 
 
-def test_regression_floor(e2e: dict[str, Any]) -> None:
-    """What the agent measurably does today (docs/results.md); a drop is a regression."""
-    s = e2e["all"]
-    assert s["successes"] >= 15, s
-    assert s["median_pos_m"] <= 0.10, s
-    assert s["median_head_deg"] <= 2.0, s
-
-
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 6 target not met yet: measured 16/20 successes (see docs/results.md); "
-    "failures are wrong registrations of repeated textures by the weight-free backend "
-    "and goals not found in easy episodes",
-)
 def test_issue_targets(e2e: dict[str, Any]) -> None:
+    """Measured: 18 / 20, 0.011 m, 0.15 deg (docs/results.md)."""
     s = e2e["all"]
     assert s["successes"] >= 18, s
     assert s["median_pos_m"] <= 0.10, s

@@ -215,6 +215,10 @@ class ApproachConfig:
     if not, drop the estimate and explore on."""
     confirm_tolerance_m: float = 0.5
     """The arrival check passes when the goal registers within this of the agent."""
+    photometric_min_ncc: float = 0.9
+    """Continuous mode, same camera for goal and agent: before the geometric arrival
+    check, the current view must match the goal photo with at least this normalised
+    cross-correlation (32 x 32 grey grid); -1 disables it."""
     max_confirmations: int = 3
     """Arrival checks per episode; after that the agent stops without checking."""
     max_align_steps: int = 12
@@ -231,6 +235,8 @@ class ApproachConfig:
         ):
             _positive("ApproachConfig", name, getattr(self, name))
         _positive("ApproachConfig", "confirm_tolerance_m", self.confirm_tolerance_m)
+        if not -1.0 <= self.photometric_min_ncc <= 1.0:
+            raise ConfigError("ApproachConfig.photometric_min_ncc must be in [-1, 1]")
         if self.max_confirmations < 0:
             raise ConfigError("ApproachConfig.max_confirmations must be >= 0")
         if self.max_align_steps < 1 or self.max_approach_steps < 1:
