@@ -267,3 +267,19 @@ def test_yaw_of_vertical_goal_is_none() -> None:
 def test_config_validation(kwargs: dict[str, float]) -> None:
     with pytest.raises(ConfigError):
         LastMeterLocalizerConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_localize_prediction_reuses_a_prediction_without_a_call() -> None:
+    m = random_sim3(np.random.default_rng(11))
+    backend = ExactBackend(m, GOAL_WORLD)
+    window = spread_window()
+    from anyimagenav.localization import views_from_observations
+
+    pred = backend.infer(views_from_observations(window, GOAL))
+    loc = LastMeterLocalizer(backend)
+    res = loc.localize_prediction(window, pred)
+    assert backend.calls == 1  # only the call made above
+    assert res.accepted and res.goal_world_from_cam is not None
+    np.testing.assert_allclose(res.goal_world_from_cam, GOAL_WORLD, atol=1e-8)
+    with pytest.raises(BackendError):
+        loc.localize_prediction(window[:3], pred)  # 5 + 1 views predicted, 3 + 1 given
