@@ -36,7 +36,7 @@ from anyimagenav.actions import AgentAction, DiscreteAction, MoveBy
 from anyimagenav.agent.config import AgentConfig
 from anyimagenav.agent.trace import NavState, StepRecord, action_to_str
 from anyimagenav.backends.base import FeatureBackend, FeatureMap, GeometryBackend, GeometryView
-from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav.errors import ConfigError, DegenerateInputError, ShapeError
 from anyimagenav.geometry.transforms import camera_yaw_pitch, wrap_angle
 from anyimagenav.localization.keyframes import KeyframeMemory
 from anyimagenav.localization.localizer import LastMeterLocalizer, LocalizationResult
@@ -77,7 +77,7 @@ class GoalEstimate:
 def _yaw(pose: NDArray[np.float64]) -> float:
     try:
         return camera_yaw_pitch(pose)[0]
-    except Exception:  # a vertical optical axis: use the camera's x axis instead
+    except DegenerateInputError:  # a vertical optical axis: use the camera's x axis instead
         x = pose[:3, 0]
         return math.atan2(float(x[1]), float(x[0])) - math.pi / 2
 
