@@ -514,3 +514,28 @@ def test_config_validation() -> None:
 
     with pytest.raises(ConfigError):
         AgentConfig(verifier=GeometryVerifierConfig(m=6))  # short window is 4
+
+
+def test_plain_local_planner_switch_for_the_ablation() -> None:
+    from anyimagenav.agent import AgentConfig, AnyImageNavAgent
+    from anyimagenav.errors import ConfigError
+    from anyimagenav.planning import FMMPlanner, SafeFMMPlanner
+
+    safe = AnyImageNavAgent(AgentConfig())
+    assert isinstance(safe.local_planner, SafeFMMPlanner)
+    plain = AnyImageNavAgent(AgentConfig(local_planner="plain"))
+    assert isinstance(plain.local_planner, FMMPlanner)
+    assert isinstance(plain.planner, SafeFMMPlanner)  # frontier distances stay on Eq. 6's field
+    with pytest.raises(ConfigError, match="local_planner"):
+        AgentConfig(local_planner="fast")  # type: ignore[arg-type]
+
+
+def test_yaw_fallback_for_a_vertical_optical_axis() -> None:
+    from anyimagenav.agent.agent import _yaw
+
+    # Looking straight down with image right = world -Y: the heading is +X (yaw 0).
+    pose = np.eye(4)
+    pose[:3, 0] = [0.0, -1.0, 0.0]  # camera x (image right)
+    pose[:3, 2] = [0.0, 0.0, -1.0]  # camera z (optical axis) straight down
+    pose[:3, 1] = np.cross(pose[:3, 2], pose[:3, 0])  # camera y (image down) = z x x
+    assert abs(_yaw(pose)) < 1e-12

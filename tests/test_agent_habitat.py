@@ -169,3 +169,20 @@ def test_failure_label_from_trace() -> None:
     res2 = run_episode(FakeSim(), Ep(), lost, success_distance_m=1.0)  # type: ignore[arg-type]
     assert res2.failure in ("goal_not_found", "correct_region_rejected")
     assert res2.faults >= 1
+
+
+def test_spl_falls_back_to_the_reset_pose_when_the_episode_has_no_start() -> None:
+    class NoStart:
+        episode_id = "fake-nostart"
+        difficulty = "easy"
+
+    agent = AnyImageNavAgent(
+        AgentConfig(actions=ActionConfig(mode="continuous")),
+        feature_backend=FakeFeatures(),
+        geometry_backend=FakeGeometry(cam_pose(*GOAL)),
+    )
+    res = run_episode(FakeSim(), NoStart(), agent, success_distance_m=1.0)  # type: ignore[arg-type]
+    assert res.success
+    # l is start-to-goal (the reset pose at the origin), not final-pose-to-goal (~0).
+    assert res.geodesic_distance_m == pytest.approx(math.dist((0, 0), GOAL[:2]))
+    assert 0.0 < res.spl <= 1.0

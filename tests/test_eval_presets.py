@@ -97,7 +97,7 @@ def test_every_ablation_preset_builds_a_valid_agent_config() -> None:
         ),
         "d_only": lambda a: (a.scorer.w_s, a.scorer.w_d, a.scorer.w_e) == (0, 1, 0),
         "e_only": lambda a: (a.scorer.w_s, a.scorer.w_d, a.scorer.w_e) == (0, 0, 1),
-        "plain_fmm": lambda a: a.planner.obstacle_weight == 0,
+        "plain_fmm": lambda a: a.local_planner == "plain",
         "theta_0010": lambda a: (a.gate.mode, a.gate.absolute_theta) == ("absolute", 0.0010),
         "theta_0018": lambda a: (a.gate.mode, a.gate.absolute_theta) == ("absolute", 0.0018),
         "clip": lambda a: a.backends.feature == "clip",

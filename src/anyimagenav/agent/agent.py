@@ -44,6 +44,7 @@ from anyimagenav.localization.refiner import PoseRefiner
 from anyimagenav.localization.verifier import GeometryVerifier
 from anyimagenav.mapping.grid import GridSpec
 from anyimagenav.mapping.occupancy import OccupancyMap
+from anyimagenav.planning.fmm import FMMPlanner, FMMPlannerConfig
 from anyimagenav.planning.result import PlanResult
 from anyimagenav.planning.safe_fmm import SafeFMMPlanner
 from anyimagenav.types import CameraIntrinsics, Observation
@@ -78,8 +79,9 @@ def _yaw(pose: NDArray[np.float64]) -> float:
     try:
         return camera_yaw_pitch(pose)[0]
     except DegenerateInputError:  # a vertical optical axis: use the camera's x axis instead
+        # Image right (camera +x) is the heading turned by -90 deg, so heading = right + 90 deg.
         x = pose[:3, 0]
-        return math.atan2(float(x[1]), float(x[0])) - math.pi / 2
+        return math.atan2(float(x[1]), float(x[0])) + math.pi / 2
 
 
 class AnyImageNavAgent:
@@ -125,6 +127,13 @@ class AnyImageNavAgent:
         self.verifier = GeometryVerifier(geometry_backend, cfg.verifier)
         self.localizer = LastMeterLocalizer(geometry_backend, config=cfg.localizer)
         self.planner = SafeFMMPlanner(cfg.planner)
+        # The local policy (Eq. 6, or SemExp's plain planner for the ablation); the safe
+        # planner's distance field still scores the frontiers in both cases.
+        self.local_planner: SafeFMMPlanner | FMMPlanner = (
+            self.planner
+            if cfg.local_planner == "safe"
+            else FMMPlanner(FMMPlannerConfig(turn_angle_deg=cfg.actions.turn_deg))
+        )
         self.memory = KeyframeMemory(cfg.keyframes)
         self.occupancy = OccupancyMap(cfg.occupancy)
         self.refiner: PoseRefiner[GoalEstimate] = PoseRefiner(cfg.refiner)
@@ -655,7 +664,9 @@ class AnyImageNavAgent:
     ) -> PlanResult | None:
         self.occupancy.ensure_contains(np.stack([xy, target]), 1.0)
         try:
-            res = self.planner.plan(self._obstacle_grid(), self.occupancy.spec, xy, yaw, target)
+            res = self.local_planner.plan(
+                self._obstacle_grid(), self.occupancy.spec, xy, yaw, target
+            )
         except Exception as exc:  # out-of-map or malformed target: treat as no path
             rec.events.append(f"planner error: {exc!r}")
             return None

@@ -294,6 +294,9 @@ class AgentConfig:
         default_factory=lambda: SafeFMMPlannerConfig(window_margin_m=2.0)
     )
     """Eq. 6 local planner (a 2 m planning window margin keeps each step cheap)."""
+    local_planner: Literal["safe", "plain"] = "safe"
+    """``"safe"``: the paper's SafeFMMPlanner (Eq. 6) drives; ``"plain"``: SemExp's
+    FMMPlanner does (the ablation row "w/o safe FMMPlanner")."""
     relevance: RelevanceMapConfig = field(default_factory=RelevanceMapConfig)
     """Eq. 1-4 relevance map and the gate score it computes."""
     gate: RelevanceGateConfig = field(default_factory=RelevanceGateConfig)
@@ -314,6 +317,10 @@ class AgentConfig:
     def __post_init__(self) -> None:
         if self.max_steps < 1:
             raise ConfigError(f"AgentConfig.max_steps must be >= 1, got {self.max_steps}")
+        if self.local_planner not in ("safe", "plain"):
+            raise ConfigError(
+                f"AgentConfig.local_planner must be 'safe' or 'plain', got {self.local_planner!r}"
+            )
         if self.verifier.m != self.keyframes.short_m:
             raise ConfigError(
                 f"AgentConfig: verifier.m ({self.verifier.m}) != keyframes.short_m "

@@ -183,6 +183,7 @@ def run_episode(
     goal = sim.goal_image()
     agent.reset(goal.rgb, goal.intrinsics if give_goal_intrinsics else None)
     pose = sim.agent_world_from_cam()
+    start_pose = pose
     path = 0.0
     steps = 0
     stopped = False
@@ -204,7 +205,7 @@ def run_episode(
     geodesic = float(geo) if isinstance(geo, (int, float)) else math.nan
     if not math.isfinite(geodesic):
         try:
-            geodesic = float(sim.geodesic_distance_m(_start_xy(episode, pose), gt[:2, 3]))
+            geodesic = float(sim.geodesic_distance_m(_start_xy(episode, start_pose), gt[:2, 3]))
         except Exception:  # ground truth unavailable: SPL is then undefined (0)
             geodesic = math.nan
     spl = metrics.spl(ok, geodesic, path) if math.isfinite(geodesic) else 0.0
@@ -241,9 +242,9 @@ def run_episode(
 
 
 def _start_xy(episode: Any, fallback_pose: np.ndarray) -> np.ndarray:
+    # Our episodes carry ``start_xyz`` in our Z-up frame; anything else falls back to
+    # where the simulator put the agent at reset.
     start = getattr(episode, "start_xyz", None)
-    if start is None:
-        start = getattr(episode, "start_position", None)
     if start is None:
         return np.asarray(fallback_pose[:2, 3])
     return np.asarray(start, dtype=np.float64)[:2]

@@ -54,7 +54,7 @@ ABLATIONS: tuple[Preset, ...] = (
     Preset(
         "plain_fmm",
         "w/o safe FMMPlanner (plain FMMPlanner)",
-        {"agent": {"planner": {"obstacle_weight": 0.0}}},
+        {"agent": {"local_planner": "plain"}},
         _EXPLORE,
     ),
     Preset(
