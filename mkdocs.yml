@@ -32,6 +32,7 @@ nav:
   - Backends: backends.md
   - Simulator and real meshes: simulator.md
   - Evaluation and the CLI: evaluation.md
+  - Results: results.md
   - Paper vs here: paper_vs_here.md
   - Troubleshooting: troubleshooting.md
 plugins:

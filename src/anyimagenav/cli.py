@@ -167,6 +167,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         max_steps=args.max_steps,
         video=not args.no_video,
         fps=args.fps,
+        config=args.config,
     )
     print(result["paragraph"])
     return 0
@@ -372,7 +373,11 @@ def build_parser() -> argparse.ArgumentParser:
         "DIR/bev.png and DIR/metrics.json, then print a one-paragraph summary.",
     )
     p.add_argument("--out", default="demo", metavar="DIR", help="output directory (default: demo)")
-    p.add_argument("--seed", type=int, default=0, help="scene and episode seed (default 0)")
+    p.add_argument(
+        "--seed", type=int, default=3,
+        help="scene and episode seed (default 3, an apartment where the goal is a few rooms "
+        "away; other seeds give other apartments, docs/results.md has rates over many)",
+    )  # fmt: skip
     p.add_argument(
         "--difficulty", choices=("easy", "medium", "hard"), default="easy",
         help="start-to-goal geodesic distance band: easy 1.5-3 m, medium 3-5 m, hard 5-10 m",
@@ -384,11 +389,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--resolution",
         type=_resolution,
-        default=(160, 120),
+        default=(256, 256),
         metavar="WxH",
-        help="camera resolution (default 160x120)",
+        help="camera resolution (default 256x256, as docs/results.md)",
     )
     p.add_argument("--max-steps", type=_positive_int, default=300, help="step budget (default 300)")
+    p.add_argument(
+        "--config", default="weightfree", metavar="NAME|FILE",
+        help="run configuration: a preset name (default 'weightfree': verify every second "
+        "step, as docs/results.md measures) or a JSON file of agent/sim overrides",
+    )  # fmt: skip
     p.add_argument("--fps", type=_positive_int, default=8, help="video frame rate (default 8)")
     p.add_argument("--no-video", action="store_true", help="skip the video (faster)")
     p.set_defaults(func=_cmd_demo)

@@ -109,6 +109,15 @@ PRESETS: dict[str, Preset] = {
         "continuous actions (MoveBy) for the finest last meter",
         {"agent": {"actions": {"mode": "continuous"}}},
     ),
+    # The weight-free geometry backend costs ~20 ms a call, so verifying every second
+    # step is cheap, and the hand-crafted relevance score is a weak near/far signal for
+    # the gate (docs/results.md: 18/20 with this, 17/20 with the quantile gate).
+    "weightfree": Preset(
+        "weightfree",
+        "the settings docs/results.md measures with the weight-free backends: verify "
+        "every second step instead of waiting for the relevance gate",
+        {"agent": {"cascade": {"gate_always_open": True, "verify_cooldown_steps": 1}}},
+    ),
     **{p.name: p for p in ABLATIONS},
 }
 """Every name ``--config`` accepts."""

@@ -31,11 +31,12 @@ def _finite(v: Any) -> Any:
 def run_demo(
     out_dir: str | os.PathLike[str] = "demo",
     *,
-    seed: int = 0,
+    seed: int = 3,
     difficulty: str = "easy",
     action_space: str = "continuous",
-    resolution: tuple[int, int] = (160, 120),
+    resolution: tuple[int, int] = (256, 256),
     max_steps: int = 300,
+    config: str | None = "weightfree",
     video: bool = True,
     fps: int = 8,
     panel_px: int = 240,
@@ -49,6 +50,9 @@ def run_demo(
         action_space: ``"continuous"`` or ``"discrete"``.
         resolution: Camera ``(width, height)``.
         max_steps: Step budget.
+        config: A run-configuration preset name or JSON file (see
+            :func:`anyimagenav.eval.presets.resolve_config`); ``"weightfree"`` is what
+            docs/results.md measures with the default backends.
         video: Write the video (the slowest part).
         fps: Video frame rate.
         panel_px: Height of each picture panel in the video.
@@ -81,7 +85,10 @@ def run_demo(
         "sensor": {"width": int(resolution[0]), "height": int(resolution[1])},
         "max_steps": int(max_steps),
     }
-    agent_cfg, sim_cfg, task = build_configs({"task": settings})
+    from anyimagenav.eval.presets import resolve_config
+
+    run_config = resolve_config(config)
+    agent_cfg, sim_cfg, task = build_configs({**run_config, "task": settings})
     scene = ProceduralScene(seed)
     ts = TaskSettings(task="imagenav", success_distance_m=1.0, max_steps=int(max_steps))
     (episode,) = generate_episodes(
