@@ -132,6 +132,28 @@ def run_demo(
         save_png(
             bev_path, render_bev(layers, size_px=480, title=f"final map, {result.steps} steps")
         )
+    # Ground truth (the simulator's navigable area, the driven path, start and goal
+    # camera) beside the agent's own map in bev.png.
+    import numpy as np
+
+    from anyimagenav.geometry import yaw_of
+    from anyimagenav.sim.render import save_png as save_sim_png
+    from anyimagenav.sim.render import topdown_image
+
+    final = sim.agent_world_from_cam()
+    topdown_path = out / "scene_topdown.png"
+    save_sim_png(
+        topdown_path,
+        topdown_image(
+            sim.navigability,
+            path_xy=np.asarray(recording.trajectory_xy, dtype=float).reshape(-1, 2),
+            start_xy=np.asarray(episode.start_xyz, dtype=float)[:2],
+            goal_xy=goal.world_from_cam_gt[:2, 3],
+            goal_yaw_rad=yaw_of(goal.world_from_cam_gt),
+            agent_xy=final[:2, 3],
+            agent_yaw_rad=yaw_of(final),
+        ),
+    )
     rec = result.to_record()
     metrics = {
         "episode_id": result.episode_id,
@@ -150,6 +172,7 @@ def run_demo(
         "video": None if video_path is None else str(video_path),
         "bev": str(bev_path) if layers is not None else None,
         "metrics": str(out / "metrics.json"),
+        "scene_topdown": str(topdown_path),
     }
     outcome = (
         f"success: it stopped {result.eps_pos_m:.2f} m and {result.eps_head_deg:.1f} deg from the "
@@ -169,7 +192,8 @@ def run_demo(
         f"{resolution[0]}x{resolution[1]} RGB-D, {action_space} actions, weight-free "
         f"backends. The agent took {result.steps} steps and called the geometry backend "
         f"{result.geometry_calls} times; {est}{outcome}. "
-        f"Wrote {paths['video'] or '(no video)'}, {paths['bev']} and {paths['metrics']} "
+        f"Wrote {paths['video'] or '(no video)'}, {paths['bev']}, {paths['scene_topdown']} "
+        f"and {paths['metrics']} "
         f"in {time.perf_counter() - t0:.0f} s."
     )
     return {"metrics": metrics, "paths": paths, "paragraph": paragraph}
