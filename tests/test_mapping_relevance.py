@@ -328,3 +328,28 @@ def test_projected_cone_stays_inside_the_fov_and_depth(
     assert (fwd > 0).all() and (fwd <= depth + 1e-9).all()
     assert (np.abs(np.degrees(np.arctan2(lat, fwd))) <= 79.0 / 2 + 1e-9).all()
     assert (cone.values >= 0).all() and (cone.values <= 1).all()
+
+
+def test_calibration_warmup_scales_the_first_frames_confidence() -> None:
+    from anyimagenav.geometry import look_at
+    from anyimagenav.mapping import RelevanceMap, RelevanceMapConfig
+    from anyimagenav.types import CameraIntrinsics, Observation
+
+    intr = CameraIntrinsics.from_hfov(32, 32, 90.0)
+    obs = Observation(
+        rgb=np.zeros((32, 32, 3), np.uint8),
+        depth_m=np.full((32, 32), 2.0, np.float32),
+        world_from_cam=look_at([0.0, 0.0, 0.88], [1.0, 0.0, 0.88]),
+        intrinsics=intr,
+    )
+    relevance = np.tile(np.linspace(0.0, 1.0, 8), (8, 1))
+    confs = []
+    for warmup in (1, 4):
+        rel = RelevanceMap(RelevanceMapConfig(calibration_warmup=warmup))
+        rel.update(obs, relevance)
+        confs.append(rel.confidence.max())
+    # Same frame, same cone: with a 4-frame warm-up the first frame's confidence is a quarter.
+    assert confs[0] > 0
+    assert confs[1] == pytest.approx(confs[0] / 4)
+    with pytest.raises(ConfigError, match="calibration_warmup"):
+        RelevanceMapConfig(calibration_warmup=0)

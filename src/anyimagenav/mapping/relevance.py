@@ -337,6 +337,12 @@ class RelevanceMapConfig:
     percentile to 1."""
     calibration_history: int = 200
     """Frames of ray values kept for the calibration (the current frame included)."""
+    calibration_warmup: int = 12
+    """While fewer frames than this have been seen, the calibration is fitted mostly to
+    the frame itself (its brightest rays map to 1 whatever they show), so the new
+    confidence is scaled by ``frames / calibration_warmup``: later, better calibrated
+    frames then outweigh the first ones in the fusion. 12 = one look-around at 30 deg.
+    1 turns the ramp off."""
     gate_score: GateScore = "mutual_nn"
     """Which view score :attr:`RelevanceMap.last_gate_score` reports when features are given."""
     initial_size_m: float = 24.0
@@ -360,6 +366,8 @@ class RelevanceMapConfig:
             raise ConfigError("RelevanceMapConfig.calibration_quantiles: need 0 <= low < high <= 1")
         if self.calibration_history < 1:
             raise ConfigError("RelevanceMapConfig.calibration_history must be >= 1")
+        if self.calibration_warmup < 1:
+            raise ConfigError("RelevanceMapConfig.calibration_warmup must be >= 1")
         if self.gate_score not in ("s_rel", "mutual_nn"):
             raise ConfigError(f"RelevanceMapConfig.gate_score: unknown {self.gate_score!r}")
         for name in ("temperature", "sigma_h_fraction", "max_depth_m", "initial_size_m", "cell_m"):
@@ -410,6 +418,7 @@ class RelevanceMap:
         self._ray_history: deque[NDArray[np.float64]] = deque(
             maxlen=self.config.calibration_history
         )
+        self._frames_seen = 0
         self.last_gate_score: float = 0.0
         """The configured gate score of the last update (``s_rel`` or the mutual-NN fraction)."""
 
@@ -532,8 +541,11 @@ class RelevanceMap:
 
         rays = row_weighted_max(s, cfg.sigma_h_fraction * s.shape[0])  # Eq. 2
         self.last_raw_rays = rays
+        warmup = 1.0
         if cfg.calibration == "goal_quantile":
             self._ray_history.append(rays)
+            self._frames_seen += 1
+            warmup = min(1.0, self._frames_seen / cfg.calibration_warmup)
             rays = calibrate_rays(
                 rays, np.concatenate(self._ray_history), cfg.calibration_quantiles
             )
@@ -551,7 +563,7 @@ class RelevanceMap:
         r0, r1, c0, c1 = cone.window
         if r1 > r0 and c1 > c0:
             # VLFM confidence: cos^2 remapped into [min_confidence, 1] inside the visible cone.
-            new_c = np.where(
+            new_c = warmup * np.where(
                 cone.visible, cfg.min_confidence + (1.0 - cfg.min_confidence) * cone.mask, 0.0
             )
             new_v = cone.values if cfg.fusion_value == "cone" else cone.rays
