@@ -475,7 +475,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(p)
     p.add_argument(
         "--config", default=None, metavar="PRESET|FILE",
-        help="a preset name (default, continuous, or an ablation row: see 'anyimagenav ablate "
+        help="a preset name (default, continuous, weightfree, or an ablation row: see 'anyimagenav ablate "
         "--list') or a JSON file {\"agent\": {...AgentConfig overrides}, \"sim\": {...}}",
     )  # fmt: skip
     p.add_argument(
