@@ -13,6 +13,7 @@ import pytest
 
 from anyimagenav.errors import ConfigError, MissingDependencyError, ShapeError
 from anyimagenav.mapping.grid import GridSpec
+from anyimagenav.mapping.topdown import PALETTE as TOPDOWN
 from anyimagenav.types import CameraIntrinsics, Observation
 from anyimagenav.viz.bev import BevLayers, render_bev
 from anyimagenav.viz.canvas import save_png
@@ -38,15 +39,15 @@ def test_bev_north_is_up_and_east_is_right() -> None:
     obstacles[90:95, 5:10] = True  # the north-west corner (large y, small x)
     explored = np.ones((100, 100), dtype=bool)
     img = render_bev(BevLayers(spec, explored, obstacles), size_px=100, crop=False)
-    dark = (img == np.array([70, 70, 70], dtype=np.uint8)).all(axis=2)
+    dark = (img == np.array(TOPDOWN["obstacle"], dtype=np.uint8)).all(axis=2)
     rows, cols = np.nonzero(dark)
     assert rows.max() < 15 and cols.max() < 15  # drawn top-left
-    # An agent at the east edge facing north: its red arrow is on the right, pointing up.
+    # An agent at the east edge facing north: its blue arrow is on the right, pointing up.
     img = render_bev(
         BevLayers(spec, explored, None, agent=(9.0, 5.0, np.pi / 2)), size_px=100, crop=False
     )
-    red = (img == np.array([220, 30, 30], dtype=np.uint8)).all(axis=2)
-    rr, cc = np.nonzero(red)
+    blue = (img == np.array(TOPDOWN["agent"], dtype=np.uint8)).all(axis=2)
+    rr, cc = np.nonzero(blue)
     assert cc.mean() > 80 and rr.min() < 50 - 2
 
 

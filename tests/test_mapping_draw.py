@@ -7,6 +7,7 @@ import pytest
 
 from anyimagenav.errors import ConfigError, ShapeError
 from anyimagenav.mapping import Frontier, GridSpec, draw_map
+from anyimagenav.mapping.topdown import PALETTE
 
 SPEC = GridSpec((0.0, 0.0), 0.1, (20, 30))  # 3 m wide (x), 2 m tall (y)
 
@@ -31,9 +32,10 @@ def test_layers_and_north_up() -> None:
     explored[:, :10] = True  # the western third
     img = draw_map(SPEC, obstacles=obst, explored=explored, scale=2)
     assert img.shape == (40, 60, 3) and img.dtype == np.uint8
-    assert (img[0:2, 58:60] == 40).all()  # obstacle at the top right
-    assert (img[:, :20] == 255).all()  # explored west is white
-    assert (img[:, 30:40] == 200).all()  # unexplored grey
+    assert (img[0:2, 58:60] == PALETTE["obstacle"]).all()  # obstacle at the top right
+    # Explored west is white (above the axes drawn in the bottom-left corner).
+    assert (img[:10, :20] == 255).all()
+    assert (img[:20, 30:40] == PALETTE["unknown"]).all()  # unexplored grey (above the axes)
 
 
 def test_frontiers_path_agent_and_labels() -> None:
@@ -53,10 +55,10 @@ def test_frontiers_path_agent_and_labels() -> None:
         target_xy=[2.5, 0.5],
         scale=3,
     )
-    magenta = (img == [230, 0, 230]).all(axis=2)
+    magenta = (img == PALETTE["chosen"]).all(axis=2)
     assert magenta.any()
-    assert (img == [0, 90, 255]).all(axis=2).any()  # agent
-    assert (img == [255, 140, 0]).all(axis=2).any()  # path
+    assert (img == PALETTE["agent"]).all(axis=2).any()  # agent
+    assert (img == PALETTE["path"]).all(axis=2).any()  # path
     # The relevance cell (row 15 from the bottom, col 25) is tinted red.
     r = img.shape[0] - 1 - 15 * 3 - 1
     assert img[r, 25 * 3 + 1, 0] == 255 and img[r, 25 * 3 + 1, 2] < 100

@@ -7,7 +7,9 @@ calls :func:`require` at construction or first use, which raises
 
 from __future__ import annotations
 
+import ctypes
 import importlib
+import sys
 from types import ModuleType
 
 from anyimagenav.errors import MissingDependencyError
@@ -18,8 +20,9 @@ __all__ = ["is_available", "require"]
 _INSTALL_HINTS: dict[str, str] = {
     # Core dependencies: a broken install, not a missing extra.
     "cv2": "pip install 'opencv-python-headless<5'",
-    "open3d": "pip install open3d (on a bare Debian also: apt-get install libegl1 libgl1 "
-    "libx11-6 libusb-1.0-0)",
+    "open3d": "pip install open3d (a slim Linux container also needs libGL, libEGL and "
+    "libX11: apt-get install libegl1 libgl1 libx11-6; libusb comes from the "
+    "'libusb-package' wheel)",
     "skfmm": "pip install scikit-fmm (needs a C++ compiler)",
     "scipy": "pip install scipy",
     "threadpoolctl": "pip install threadpoolctl",
@@ -48,10 +51,12 @@ def require(module: str, *, extra: str, purpose: str) -> ModuleType:
         MissingDependencyError: If the module cannot be imported. The original
             ``ImportError`` is chained as ``__cause__``.
     """
+    top = module.split(".")[0]
+    if top == "open3d":
+        _preload_libusb()
     try:
         return importlib.import_module(module)
     except ImportError as exc:
-        top = module.split(".")[0]
         default = (
             "pip install anyimagenav" if extra == "core" else f"pip install 'anyimagenav[{extra}]'"
         )
@@ -62,8 +67,48 @@ def require(module: str, *, extra: str, purpose: str) -> ModuleType:
         ) from exc
 
 
+_LIBUSB_SONAME = "libusb-1.0.so.0"
+_libusb_checked = False
+
+
+def _preload_libusb() -> None:
+    """Satisfy open3d's link to ``libusb-1.0.so.0`` on Linux machines that lack it.
+
+    open3d's Linux wheel links libusb (for its RealSense support) even when nothing
+    uses it, so ``import open3d`` fails on a slim container without it. The
+    ``libusb-package`` wheel (a core dependency on Linux) ships that library;
+    loading it with ``RTLD_GLOBAL`` before the first ``import open3d`` lets the
+    dynamic loader resolve the soname. Does nothing off Linux, when open3d is
+    already imported, when the system has libusb, or when the wheel is missing
+    (the import then fails with the usual message).
+    """
+    global _libusb_checked
+    if _libusb_checked or not sys.platform.startswith("linux") or "open3d" in sys.modules:
+        return
+    _libusb_checked = True
+    try:
+        ctypes.CDLL(_LIBUSB_SONAME)
+        return  # the system has it
+    except OSError:
+        pass
+    try:
+        import libusb_package
+
+        path = libusb_package.get_library_path()
+    except Exception:
+        return
+    if path is None:
+        return
+    try:
+        ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
+    except OSError:
+        return
+
+
 def is_available(module: str) -> bool:
     """Return whether ``module`` can be imported, without raising."""
+    if module.split(".")[0] == "open3d":
+        _preload_libusb()
     try:
         importlib.import_module(module)
     except ImportError:

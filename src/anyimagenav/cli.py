@@ -298,17 +298,27 @@ def _cmd_ablate(args: argparse.Namespace) -> int:
 
 
 def _benchmarks_dir(given: str | None) -> Path:
-    candidates = (
-        [Path(given)]
-        if given
-        else [Path.cwd() / "benchmarks", Path(__file__).resolve().parents[2] / "benchmarks"]
-    )
+    """The folder of ``bench_*.py`` scripts: ``--dir``, ``./benchmarks`` or the checkout's.
+
+    The benchmarks are scripts of the source repository, not part of the installed
+    package: after a wheel install only ``--dir`` or a checkout in the working
+    directory can provide them.
+    """
+    if given:
+        candidates = [Path(given)]
+    else:
+        candidates = [Path.cwd() / "benchmarks"]
+        checkout = Path(__file__).resolve().parents[2]  # src/anyimagenav/cli.py -> repo root
+        if (checkout / "pyproject.toml").is_file():  # an editable install of a checkout
+            candidates.append(checkout / "benchmarks")
     for c in candidates:
         if c.is_dir() and any(c.glob("bench_*.py")):
             return c
     raise ConfigError(
-        "no benchmarks found (looked in " + ", ".join(str(c) for c in candidates) + "); "
-        "run from a source checkout or pass --dir"
+        "anyimagenav bench runs the bench_*.py scripts of a source checkout's benchmarks/ "
+        "folder, which an installed wheel does not ship; found none in "
+        + ", ".join(str(c) for c in candidates)
+        + ". Run it from the root of a clone of the repository, or pass --dir PATH"
     )
 
 
@@ -535,7 +545,8 @@ def build_parser() -> argparse.ArgumentParser:
         "bench",
         help="run the benchmarks under benchmarks/ and print their tables",
         description="Run benchmarks/bench_NAME.py scripts (all by default) and print their "
-        "tables and final JSON lines.",
+        "tables and final JSON lines. The scripts live in the source repository, not in "
+        "the installed package: run this from a checkout's root or pass --dir.",
     )
     p.add_argument(
         "names", nargs="*", metavar="NAME", help="benchmarks to run (e.g. eval, sim); default all"

@@ -1,9 +1,10 @@
 """One picture of the BEV state: obstacles, explored area, relevance G,
 frontiers (coloured by score), the chosen one, the path and the agent.
 
-Pure numpy; score labels (``label_scores=True``) use OpenCV's text renderer,
-imported lazily. The image is *north up*: world +Y points up the picture and
-+X to the right (grid row 0 is drawn at the bottom).
+Pure numpy, except the axes and score labels (``label_scores=True``), which use
+OpenCV's renderer. The image follows the library's one top-down convention
+(:mod:`anyimagenav.mapping.topdown`): world +Y up, +X right, grid row 0 at the
+bottom, the shared palette, axes and a scale bar in the bottom-left corner.
 """
 
 from __future__ import annotations
@@ -20,16 +21,17 @@ from anyimagenav._validate import as_array
 from anyimagenav.errors import ConfigError, ShapeError
 from anyimagenav.mapping.frontiers import Frontier
 from anyimagenav.mapping.grid import GridSpec
+from anyimagenav.mapping.topdown import PALETTE, TopDownView, draw_axes
 
 __all__ = ["draw_map"]
 
-_UNKNOWN = np.array([200, 200, 200], np.uint8)
-_FREE = np.array([255, 255, 255], np.uint8)
-_OBSTACLE = np.array([40, 40, 40], np.uint8)
-_CHOSEN = np.array([230, 0, 230], np.uint8)
-_PATH = np.array([255, 140, 0], np.uint8)
-_AGENT = np.array([0, 90, 255], np.uint8)
-_TARGET = np.array([220, 0, 0], np.uint8)
+_UNKNOWN = np.array(PALETTE["unknown"], np.uint8)
+_FREE = np.array(PALETTE["free"], np.uint8)
+_OBSTACLE = np.array(PALETTE["obstacle"], np.uint8)
+_CHOSEN = np.array(PALETTE["chosen"], np.uint8)
+_PATH = np.array(PALETTE["path"], np.uint8)
+_AGENT = np.array(PALETTE["agent"], np.uint8)
+_TARGET = np.array(PALETTE["estimate"], np.uint8)
 
 
 def _check(name: str, arr: object, shape: tuple[int, int]) -> NDArray[np.generic]:
@@ -117,13 +119,12 @@ def draw_map(
             ok &= cells[:, 1] < shape[1]
             img[cells[ok, 0], cells[ok, 1]] = _CHOSEN if i == chosen else color
 
-    big = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)[::-1].copy()
+    view = TopDownView(spec, scale)
+    big = view.image_from_grid(img).copy()
 
     def to_px(xy: NDArray[np.float64]) -> NDArray[np.float64]:
-        ox, oy = spec.origin_xy_m
-        col = (xy[:, 0] - ox) / spec.cell_m * scale
-        row = big.shape[0] - (xy[:, 1] - oy) / spec.cell_m * scale
-        return np.stack([row, col], axis=1)
+        uv = view.world_to_px(xy)
+        return np.stack([uv[:, 1], uv[:, 0]], axis=1)  # (row, col) for numpy indexing
 
     def dot(xy: NDArray[np.float64], radius_px: float, color: NDArray[np.uint8]) -> None:
         p = to_px(xy[None, :])[0]
@@ -180,4 +181,5 @@ def draw_map(
                 1,
                 cv2.LINE_AA,
             )
+    draw_axes(big, view.px_per_m)
     return np.asarray(big, dtype=np.uint8)

@@ -19,6 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 from anyimagenav._optional import require
 from anyimagenav._validate import as_array, check_image
 from anyimagenav.errors import ConfigError
+from anyimagenav.mapping.topdown import PALETTE, TopDownView, draw_axes
 from anyimagenav.sim.base import AgentBodyConfig
 from anyimagenav.sim.navigability import Navigability, navigability_for
 from anyimagenav.sim.scenes import Scene
@@ -32,12 +33,9 @@ __all__ = [
     "topdown_image",
 ]
 
-_FREE = (235, 235, 228)
-_BLOCKED = (110, 110, 120)
-_OUTSIDE = (25, 25, 30)
-_PATH = (40, 120, 230)
-_GOAL = (220, 40, 40)
-_START = (30, 170, 60)
+_FREE = PALETTE["free"]
+_BLOCKED = PALETTE["obstacle"]
+_OUTSIDE = PALETTE["outside"]
 
 
 def topdown_image(
@@ -64,7 +62,9 @@ def topdown_image(
         px_per_cell: Pixels per grid cell (2 = 2.5 cm per pixel at 5 cm cells).
 
     Returns:
-        (H, W, 3) uint8 RGB, row 0 = the grid's maximum y.
+        (H, W, 3) uint8 RGB drawn north up (x right, y up; row 0 = the grid's maximum
+        y), with axes and a scale bar; colours from
+        :data:`anyimagenav.mapping.topdown.PALETTE` (start green, goal red, agent blue).
     """
     cv2 = require("cv2", extra="core", purpose="top-down pictures")
     if not isinstance(px_per_cell, int) or not 1 <= px_per_cell <= 16:
@@ -79,36 +79,29 @@ def topdown_image(
     img[:] = _OUTSIDE
     img[np.isfinite(nav.floor_height)] = _BLOCKED
     img[nav.navigable] = _FREE
+    view = TopDownView(nav.spec, px_per_cell)
+    img = view.image_from_grid(img)
     s = px_per_cell
-    img = np.repeat(np.repeat(img, s, axis=0), s, axis=1)[::-1].copy()
-    ox, oy = nav.spec.origin_xy_m
-    c = nav.spec.cell_m
-    height_px = rows * s
-
-    def px(xy: NDArray[np.float64]) -> tuple[int, int]:
-        u = (xy[0] - ox) / c * s
-        v = height_px - (xy[1] - oy) / c * s
-        return round(u), round(v)
-
-    radius = max(2, round(0.15 / c * s))
+    radius = max(2, round(0.15 * view.px_per_m))
     if path_xy is not None:
         pts = as_array("path_xy", path_xy, (None, 2))
         if pts.shape[0] >= 2:
-            poly = np.array([px(p) for p in pts], dtype=np.int32)
-            cv2.polylines(img, [poly], False, _PATH, max(1, s), cv2.LINE_AA)
+            poly = np.floor(view.world_to_px(pts)).astype(np.int32)
+            cv2.polylines(img, [poly], False, PALETTE["path"], max(1, s), cv2.LINE_AA)
     for name, xy, yaw, color in (
-        ("start_xy", start_xy, None, _START),
-        ("goal_xy", goal_xy, goal_yaw_rad, _GOAL),
-        ("agent_xy", agent_xy, agent_yaw_rad, _PATH),
+        ("start_xy", start_xy, None, PALETTE["start"]),
+        ("goal_xy", goal_xy, goal_yaw_rad, PALETTE["goal"]),
+        ("agent_xy", agent_xy, agent_yaw_rad, PALETTE["agent"]),
     ):
         if xy is None:
             continue
         p = as_array(name, xy, (2,))
-        centre = px(p)
+        centre = view.world_to_pixel(p)
         cv2.circle(img, centre, radius, color, -1, cv2.LINE_AA)
         if yaw is not None and math.isfinite(yaw):
-            tip = px(p + 0.5 * np.array([math.cos(yaw), math.sin(yaw)]))
+            tip = view.world_to_pixel(p + 0.5 * np.array([math.cos(yaw), math.sin(yaw)]))
             cv2.arrowedLine(img, centre, tip, color, max(1, s), cv2.LINE_AA, tipLength=0.3)
+    draw_axes(img, view.px_per_m)
     out: NDArray[np.uint8] = img
     return out
 

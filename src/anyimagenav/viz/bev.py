@@ -1,8 +1,10 @@
 """Bird's-eye-view picture of the agent's map: explored area, obstacles, relevance,
 frontiers, the path, the goal estimate and the ground-truth goal.
 
-World +Y points up in the picture (the grid's rows grow with +Y, so the array is
-flipped when drawn; see :mod:`anyimagenav.mapping.grid`).
+Drawn with the library's one top-down convention (:mod:`anyimagenav.mapping.topdown`):
+world +X right, +Y up, the same colours as the ground-truth
+:func:`anyimagenav.sim.render.topdown_image` (start green, goal red, agent blue),
+with axes and a scale bar.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from anyimagenav._validate import as_array
 from anyimagenav.errors import ShapeError
 from anyimagenav.mapping.grid import GridSpec
+from anyimagenav.mapping.topdown import PALETTE, TopDownView, draw_axes
 from anyimagenav.viz.canvas import cv2_module, put_text
 
 __all__ = ["BevLayers", "Pose2D", "legend", "render_bev"]
@@ -23,15 +26,16 @@ __all__ = ["BevLayers", "Pose2D", "legend", "render_bev"]
 Pose2D = tuple[float, float, float]
 """``(x_m, y_m, yaw_rad)`` on the ground plane."""
 
-_UNKNOWN = (228, 228, 228)
-_FREE = (255, 255, 255)
-_OBSTACLE = (70, 70, 70)
-_PATH = (40, 90, 220)
-_FRONTIER = (0, 190, 210)
-_AGENT = (220, 30, 30)
-_ESTIMATE = (250, 140, 0)
-_GOAL = (20, 160, 40)
-_RELEVANCE = (200, 40, 160)
+_UNKNOWN = PALETTE["unknown"]
+_FREE = PALETTE["free"]
+_OBSTACLE = PALETTE["obstacle"]
+_PATH = PALETTE["path"]
+_FRONTIER = PALETTE["frontier"]
+_START = PALETTE["start"]
+_AGENT = PALETTE["agent"]
+_ESTIMATE = PALETTE["estimate"]
+_GOAL = PALETTE["goal"]
+_RELEVANCE = PALETTE["relevance"]
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -51,6 +55,8 @@ class BevLayers:
     """(N, 2) frontier points in world metres."""
     path_xy: NDArray[np.float64] | None = None
     """(N, 2) the agent's trajectory so far."""
+    start: Pose2D | None = None
+    """Where the episode started (drawn as a dot; the heading is ignored)."""
     agent: Pose2D | None = None
     """The agent's pose."""
     estimate: Pose2D | None = None
@@ -124,7 +130,9 @@ def render_bev(
         img[obstacles.astype(bool)] = _OBSTACLE
 
     # Region to show: known cells plus every pose, with a margin.
-    pts = [p[:2] for p in (layers.agent, layers.estimate, layers.goal) if p is not None]
+    pts = [
+        p[:2] for p in (layers.start, layers.agent, layers.estimate, layers.goal) if p is not None
+    ]
     rows_cols = []
     if pts:
         rows_cols.append(spec.world_to_cell(np.asarray(pts, dtype=np.float64)))
@@ -140,19 +148,18 @@ def render_bev(
         c0, c1 = int(min(c0, shape[1] - 1)), int(max(c1, c0 + 1))
     else:
         r0, c0, r1, c1 = 0, 0, shape[0], shape[1]
-    view = img[r0:r1, c0:c1][::-1]  # flip: world +Y up
-    h, w = view.shape[:2]
+    h, w = r1 - r0, c1 - c0
     scale = size_px / max(h, w)
     out_w, out_h = max(1, round(w * scale)), max(1, round(h * scale))
-    canvas = np.ascontiguousarray(cv2.resize(view, (out_w, out_h), interpolation=cv2.INTER_NEAREST))
+    view = TopDownView(spec, out_h / h, r0=r0, c0=c0, rows=h, cols=w)
+    cells = TopDownView(spec, 1, r0=r0, c0=c0, rows=h, cols=w).image_from_grid(img)
+    canvas = np.ascontiguousarray(
+        cv2.resize(cells, (out_w, out_h), interpolation=cv2.INTER_NEAREST)
+    )
 
     def to_px(xy: ArrayLike) -> NDArray[np.int32]:
         p = as_array("xy", xy, (None, 2))
-        col = (p[:, 0] - spec.origin_xy_m[0]) / spec.cell_m - c0
-        row = (p[:, 1] - spec.origin_xy_m[1]) / spec.cell_m - r0
-        out: NDArray[np.int32] = (
-            np.stack([col * scale, (h - row) * scale], axis=1).round().astype(np.int32)
-        )
+        out: NDArray[np.int32] = np.floor(view.world_to_px(p)).astype(np.int32)
         return out
 
     if layers.path_xy is not None and len(layers.path_xy) >= 2:
@@ -168,6 +175,9 @@ def render_bev(
         cv2.circle(canvas, (int(x), int(y)), radius, color, -1, cv2.LINE_AA)
         cv2.arrowedLine(canvas, (int(x), int(y)), tip, color, 2, cv2.LINE_AA, tipLength=0.35)
 
+    if layers.start is not None:
+        (sx, sy) = to_px([layers.start[:2]])[0]
+        cv2.circle(canvas, (int(sx), int(sy)), 5, _START, -1, cv2.LINE_AA)
     if layers.goal is not None:
         if layers.success_radius_m:
             (gx, gy) = to_px([layers.goal[:2]])[0]
@@ -178,6 +188,7 @@ def render_bev(
         pose(layers.estimate, _ESTIMATE, 4)
     if layers.agent is not None:
         pose(layers.agent, _AGENT, 4)
+    draw_axes(canvas, view.px_per_m)
     if title:
         put_text(canvas, title, (6, 16), scale=0.45)
     return canvas
@@ -186,7 +197,7 @@ def render_bev(
 def legend(width: int) -> NDArray[np.uint8]:
     """A one-line colour legend strip for :func:`render_bev` pictures."""
     img = np.full((22, width, 3), 255, dtype=np.uint8)
-    items = [("agent", _AGENT), ("estimate", _ESTIMATE), ("goal (GT)", _GOAL),
+    items = [("start", _START), ("agent", _AGENT), ("estimate", _ESTIMATE), ("goal (GT)", _GOAL),
              ("frontier", _FRONTIER), ("path", _PATH), ("obstacle", _OBSTACLE),
              ("relevance", _RELEVANCE)]  # fmt: skip
     cv2 = cv2_module()

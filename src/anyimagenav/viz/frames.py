@@ -80,6 +80,7 @@ def agent_bev_layers(
         relevance=relevance,
         frontiers_xy=frontiers,
         path_xy=np.asarray(path_xy, dtype=np.float64) if path_xy else None,
+        start=(float(path_xy[0][0]), float(path_xy[0][1]), 0.0) if path_xy else None,
         agent=_pose2d(agent_world_from_cam) if agent_world_from_cam is not None else None,
         estimate=estimate,
         goal=_pose2d(goal_world_from_cam) if goal_world_from_cam is not None else None,
