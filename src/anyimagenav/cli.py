@@ -120,8 +120,23 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--resume",
         action="store_true",
-        help="continue the run in --out: skip episodes already finished (status ok), "
-        "retry errors; the settings must match the original run",
+        help="continue the run in --out: skip episodes already finished (status ok) and "
+        "those that timed out or killed their worker, retry episodes that raised; the "
+        "settings must match the original run",
+    )
+    p.add_argument(
+        "--retry-crashed",
+        action="store_true",
+        help="with --resume, also rerun episodes that timed out or whose worker died",
+    )
+    p.add_argument(
+        "--episode-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="per-episode wall-clock limit in seconds: an episode past it is recorded as "
+        "an error and the run goes on (serial and process executors; the process "
+        "executor also stops hangs inside C code)",
     )
     p.add_argument(
         "--scene-dir",
@@ -234,6 +249,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         resume=args.resume,
         runner=runner,
         progress=not args.no_progress,
+        episode_timeout_s=args.episode_timeout,
+        retry_crashed=args.retry_crashed,
     )
     _print_summary(summary, out)
     return 0
@@ -291,6 +308,8 @@ def _cmd_ablate(args: argparse.Namespace) -> int:
         runner=runner,
         progress=not args.no_progress,
         clip_weights=args.clip_weights,
+        episode_timeout_s=args.episode_timeout,
+        retry_crashed=args.retry_crashed,
     )
     print(ablation_markdown(table))
     print(f"Wrote {Path(args.out) / 'ablation.md'} and {Path(args.out) / 'ablation.json'}.")

@@ -53,6 +53,8 @@ def run_ablation(
     runner: str = DEFAULT_RUNNER,
     progress: bool | TextIO = True,
     clip_weights: str | None = None,
+    episode_timeout_s: float | None = None,
+    retry_crashed: bool = False,
 ) -> dict[str, Any]:
     """Run each selected preset on ``episodes``; return and write the table.
 
@@ -70,6 +72,10 @@ def run_ablation(
         progress: As :func:`~anyimagenav.eval.harness.evaluate`.
         clip_weights: Local CLIP weights directory for the ``clip`` row (without it
             the row is skipped: nothing is downloaded).
+        episode_timeout_s: Per-episode wall-clock limit (see
+            :func:`~anyimagenav.eval.harness.evaluate`).
+        retry_crashed: With ``resume``, rerun episodes that timed out or killed their
+            worker.
 
     Returns:
         ``{"rows": [{"name", "title", "group", "status", "reason", <summary keys>}, ...]}``.
@@ -102,13 +108,14 @@ def run_ablation(
         runnable.append((p, cfg))
         rows.append({"name": p.name, "title": p.title, "group": p.group, "status": "pending"})
     out.mkdir(parents=True, exist_ok=True)
-    ex = make_executor(executor, workers, ray_address)
+    ex = make_executor(executor, workers, ray_address, episode_timeout_s)
     try:
         for p, cfg in runnable:
             sub = out / p.name
             summary = evaluate(
                 episodes, sub, config=cfg, base_seed=base_seed, executor=ex,
                 resume=resume and sub.exists(), runner=runner, progress=progress,
+                retry_crashed=retry_crashed,
             )  # fmt: skip
             row = next(r for r in rows if r["name"] == p.name)
             row.update({"status": "ok", "reason": None, **summary})

@@ -15,20 +15,32 @@ executor, so every executor gives the same per-episode results.
 from __future__ import annotations
 
 import contextlib
+import math
 import multiprocessing
 import os
 import secrets
+import signal
 import socket
+import threading
+import time
 from collections.abc import Iterator, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from multiprocessing.connection import wait as mp_wait
+from multiprocessing.process import BaseProcess
 from types import TracebackType
 from typing import Any, Protocol
 
 from anyimagenav._optional import require
 from anyimagenav.errors import ConfigError, format_choices
-from anyimagenav.eval.records import EvalError
-from anyimagenav.eval.runner import WORKER_ENV, EpisodeTask, execute_task, load_runner
+from anyimagenav.eval.records import ErrorKind, EvalError
+from anyimagenav.eval.runner import (
+    WORKER_ENV,
+    EpisodeTask,
+    error_record,
+    execute_task,
+    load_runner,
+)
 
 __all__ = [
     "EXECUTORS",
@@ -96,17 +108,25 @@ def worker_environment(env: Mapping[str, str]) -> Iterator[None]:
 
 
 class SerialExecutor(_Closing):
-    """Runs episodes one after another in this process."""
+    """Runs episodes one after another in this process.
+
+    Args:
+        episode_timeout_s: Per-episode wall-clock limit in seconds (None: none),
+            enforced with ``SIGALRM`` on POSIX when run from the main thread. It cannot
+            stop a hang inside C code or a crash of the process: use
+            :class:`ProcessExecutor` for that isolation.
+    """
 
     name = "serial"
 
-    def __init__(self) -> None:
+    def __init__(self, episode_timeout_s: float | None = None) -> None:
         self.workers = 1
+        self.episode_timeout_s = _check_timeout(episode_timeout_s)
 
     def run(self, tasks: Sequence[EpisodeTask]) -> Iterator[dict[str, Any]]:
         """Yield each task's record, in order."""
         for task in tasks:
-            yield execute_task(task)
+            yield execute_task(task, timeout_s=self.episode_timeout_s)
 
 
 def _warm_worker(runner_path: str, new_session: bool = False) -> None:
@@ -123,85 +143,226 @@ def _warm_worker(runner_path: str, new_session: bool = False) -> None:
         load_runner(runner_path)
 
 
-class ProcessExecutor(_Closing):
-    """A pool of ``workers`` spawned processes (``spawn``: safe with open3d and torch).
+_PARENT_POLL_S = 0.5
+"""How often a worker checks that the process that started it is still alive."""
 
-    The pool starts with the first :meth:`run` and is kept for later runs (an
-    ablation runs many presets on the same workers, which keep their scenes
-    cached) until :meth:`close`. Each worker starts its own session (see
-    :func:`_warm_worker`), so an interrupted run stops its workers itself.
+
+def _exit_when_orphaned(parent_pid: int) -> None:
+    # A worker in its own session gets no SIGHUP when the run is killed (kill -9 of
+    # `anyimagenav eval`), and a blocking read on its task pipe never sees EOF while
+    # it holds the pipe itself: watch the parent and leave when it is gone.
+    while True:
+        time.sleep(_PARENT_POLL_S)
+        if os.getppid() != parent_pid:
+            os._exit(3)
+
+
+def _worker_main(conn: Connection, runner_path: str, parent_pid: int) -> None:
+    """Body of one process-executor worker: run the tasks it is sent, one at a time."""
+    threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True).start()
+    _warm_worker(runner_path, new_session=True)
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        conn.send(execute_task(task))
+
+
+def _signal_name(exitcode: int | None) -> str:
+    if exitcode is None:
+        return "an unknown cause"
+    if exitcode < 0:
+        try:
+            return f"signal {signal.Signals(-exitcode).name} (exit code {exitcode})"
+        except ValueError:
+            return f"signal {-exitcode} (exit code {exitcode})"
+    return f"exit code {exitcode}"
+
+
+@dataclass
+class _Slot:
+    """One worker process and the task it is running."""
+
+    process: BaseProcess
+    conn: Connection
+    task: EpisodeTask | None = None
+    started: float = 0.0
+
+
+class ProcessExecutor(_Closing):
+    """``workers`` spawned processes (``spawn``: safe with open3d and torch).
+
+    Each worker runs one episode at a time; the parent hands out the next one when
+    a worker returns. A fault stays with its episode:
+
+    - an episode that runs past ``episode_timeout_s`` is recorded as an error
+      (``error_kind="timeout"``) and its worker is killed and replaced;
+    - a worker that dies (a segfault, the OOM killer, ``kill``) is recorded as an
+      error naming the episode and the signal (``error_kind="worker_died"``) and
+      replaced; the run goes on.
+
+    Workers leave by themselves when the parent dies (``kill -9`` of the run): each
+    polls its parent every 0.5 s. Each worker starts its own session (see
+    :func:`_warm_worker`), so Ctrl-C reaches only the parent, which stops them. The
+    workers are kept for later runs (an ablation runs many presets on the same
+    workers, which keep their scenes cached) until :meth:`close`.
 
     Args:
         workers: Number of worker processes (>= 1).
+        episode_timeout_s: Per-episode wall-clock limit in seconds (None: none).
     """
 
     name = "process"
 
-    def __init__(self, workers: int = 2) -> None:
+    def __init__(self, workers: int = 2, episode_timeout_s: float | None = None) -> None:
         if workers < 1:
             raise ConfigError(f"workers must be >= 1, got {workers}")
         self.workers = int(workers)
-        self._pool: ProcessPoolExecutor | None = None
+        self.episode_timeout_s = _check_timeout(episode_timeout_s)
+        self._ctx = multiprocessing.get_context("spawn")
+        self._slots: list[_Slot] = []
+        self._runner: str | None = None
+
+    def _spawn(self, runner: str) -> _Slot:
+        parent, child = self._ctx.Pipe(duplex=True)
+        proc = self._ctx.Process(
+            target=_worker_main, args=(child, runner, os.getpid()), daemon=True
+        )
+        with worker_environment(WORKER_ENV):
+            proc.start()
+        child.close()
+        return _Slot(process=proc, conn=parent)
+
+    def _replace(self, slot: _Slot) -> None:
+        _stop(slot.process)
+        with contextlib.suppress(OSError):
+            slot.conn.close()
+        assert self._runner is not None
+        fresh = self._spawn(self._runner)
+        slot.process, slot.conn, slot.task = fresh.process, fresh.conn, None
 
     def run(self, tasks: Sequence[EpisodeTask]) -> Iterator[dict[str, Any]]:
-        """Yield records as workers finish them.
+        """Yield one record per task as workers finish them.
 
-        Raises:
-            EvalError: If a worker process dies (killed, out of memory); records
-                already yielded are unaffected.
+        Never raises for an episode: time-outs and dead workers become error
+        records. Interrupted (Ctrl-C, the generator closed), it stops its workers.
         """
         if not tasks:
             return
-        # Workers are spawned on demand while tasks are submitted: keep the one-thread
-        # environment in place for the whole run.
-        with worker_environment(WORKER_ENV):
-            if self._pool is None:
-                self._pool = ProcessPoolExecutor(
-                    max_workers=self.workers,
-                    mp_context=multiprocessing.get_context("spawn"),
-                    initializer=_warm_worker,
-                    initargs=(tasks[0].runner, True),
-                )
-            pool = self._pool
-            finished = False
-            try:
-                pending: set[Future[dict[str, Any]]] = {pool.submit(execute_task, t) for t in tasks}
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
+        if self._runner != tasks[0].runner:
+            self.close()
+            self._runner = tasks[0].runner
+        while len(self._slots) < self.workers:
+            self._slots.append(self._spawn(self._runner))
+        queue = list(tasks)[::-1]
+        finished = False
+        try:
+            while queue or any(s.task is not None for s in self._slots):
+                for slot in self._slots:
+                    if slot.task is None and queue:
+                        task = queue.pop()
                         try:
-                            record = fut.result()
-                        except BrokenProcessPool as exc:
-                            raise EvalError(
-                                "a worker process died unexpectedly; finished results are "
-                                "saved, rerun with --resume"
-                            ) from exc
-                        yield record
-                finished = True
-            finally:
-                if not finished:  # interrupted, or a worker died: drop the pool
-                    self._abort()
+                            slot.conn.send(task)
+                        except (OSError, EOFError):  # the idle worker died: replace, retry
+                            self._replace(slot)
+                            slot.conn.send(task)
+                        slot.task, slot.started = task, time.monotonic()
+                yield from self._collect()
+            finished = True
+        finally:
+            if not finished:  # interrupted: stop the workers now
+                self.close()
+
+    def _collect(self) -> Iterator[dict[str, Any]]:
+        busy = [s for s in self._slots if s.task is not None]
+        timeout = None
+        if self.episode_timeout_s is not None and busy:
+            now = time.monotonic()
+            timeout = max(0.0, min(s.started + self.episode_timeout_s - now for s in busy))
+        handles: list[Any] = [s.conn for s in busy] + [s.process.sentinel for s in busy]
+        ready = set(mp_wait(handles, timeout=timeout))
+        now = time.monotonic()
+        for slot in busy:
+            task = slot.task
+            assert task is not None
+            if slot.conn in ready:
+                try:
+                    record: dict[str, Any] = slot.conn.recv()
+                except (EOFError, OSError):
+                    pass  # died while sending: handled as a dead worker below
+                else:
+                    slot.task = None
+                    yield record
+                    continue
+            if slot.conn in ready or slot.process.sentinel in ready:
+                slot.process.join(timeout=1.0)
+                reason = _signal_name(slot.process.exitcode)
+                pid = slot.process.pid
+                self._replace(slot)
+                yield error_record(
+                    task,
+                    ErrorKind.WORKER_DIED,
+                    f"the worker process (pid {pid}) died with {reason} while running "
+                    f"episode {task.episode_id!r}; it was replaced and the run went on",
+                    wall_time_s=now - slot.started,
+                    worker=f"pid:{pid}",
+                )
+            elif (
+                self.episode_timeout_s is not None and now - slot.started >= self.episode_timeout_s
+            ):
+                pid = slot.process.pid
+                self._replace(slot)
+                yield error_record(
+                    task,
+                    ErrorKind.TIMEOUT,
+                    f"episode {task.episode_id!r} exceeded the per-episode limit of "
+                    f"{self.episode_timeout_s:g} s; its worker (pid {pid}) was stopped and "
+                    "replaced",
+                    wall_time_s=now - slot.started,
+                    worker=f"pid:{pid}",
+                )
 
     def close(self) -> None:
-        """Shut the worker processes down (idempotent)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+        """Stop the worker processes (idempotent)."""
+        slots, self._slots = self._slots, []
+        for slot in slots:
+            if slot.task is None:
+                with contextlib.suppress(OSError, EOFError, BrokenPipeError):
+                    slot.conn.send(None)
+        for slot in slots:
+            slot.process.join(timeout=0.0 if slot.task is not None else 5.0)
+            _stop(slot.process)
+            with contextlib.suppress(OSError):
+                slot.conn.close()
 
-    def _abort(self) -> None:
-        # Interrupted or broken: stop the workers now instead of waiting for the
-        # episodes in flight (their results would not be written anyway).
-        pool, self._pool = self._pool, None
-        if pool is None:
-            return
-        procs = list(getattr(pool, "_processes", {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:
-            with contextlib.suppress(Exception):
-                proc.terminate()
-        for proc in procs:
-            with contextlib.suppress(Exception):
-                proc.join(timeout=5)
+
+def _stop(proc: BaseProcess) -> None:
+    """Terminate, then kill, a worker process and reap it."""
+    if proc.exitcode is not None:
+        proc.join(timeout=0)
+        return
+    with contextlib.suppress(Exception):
+        proc.terminate()
+    proc.join(timeout=3.0)
+    if proc.exitcode is None:
+        with contextlib.suppress(Exception):
+            proc.kill()
+        proc.join(timeout=3.0)
+
+
+def _check_timeout(value: float | None) -> float | None:
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"episode_timeout_s must be a number of seconds, got {value!r}") from exc
+    if not (math.isfinite(v) and v > 0):
+        raise ConfigError(f"episode_timeout_s must be finite and > 0, got {value!r}")
+    return v
 
 
 class _RayWorker:
@@ -350,20 +511,37 @@ class RayExecutor(_Closing):
         self._saved_env = {}
 
 
-def make_executor(name: str, workers: int = 1, ray_address: str | None = None) -> Executor:
+def make_executor(
+    name: str,
+    workers: int = 1,
+    ray_address: str | None = None,
+    episode_timeout_s: float | None = None,
+) -> Executor:
     """Build an executor by name: ``"serial"``, ``"process"`` or ``"ray"``.
 
+    Args:
+        name: The executor.
+        workers: Worker count (``"process"``, ``"ray"``).
+        ray_address: Cluster address for ``"ray"``.
+        episode_timeout_s: Per-episode wall-clock limit (``"serial"``, ``"process"``).
+
     Raises:
-        ConfigError: Unknown name or ``workers < 1``.
+        ConfigError: Unknown name, ``workers < 1``, a bad time limit, or a time limit
+            with ``"ray"`` (use Ray's own task time-outs, or the process executor).
         MissingDependencyError: ``"ray"`` without ray installed.
         EvalError: ``"ray"`` with an unreachable address.
     """
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
     if name == "serial":
-        return SerialExecutor()
+        return SerialExecutor(episode_timeout_s)
     if name == "process":
-        return ProcessExecutor(workers)
+        return ProcessExecutor(workers, episode_timeout_s)
     if name == "ray":
+        if episode_timeout_s is not None:
+            raise ConfigError(
+                "a per-episode time limit is enforced by the serial and process executors; "
+                "the Ray executor has none (use --executor process)"
+            )
         return RayExecutor(workers, ray_address)
     raise ConfigError(f"unknown executor {name!r}; choose one of {format_choices(EXECUTORS)}")

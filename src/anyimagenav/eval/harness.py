@@ -20,6 +20,7 @@ from anyimagenav.errors import ConfigError
 from anyimagenav.eval.executors import Executor, make_executor
 from anyimagenav.eval.progress import ProgressBar
 from anyimagenav.eval.records import (
+    RETRIED_ON_RESUME,
     STATUS_OK,
     ResultsWriter,
     latest_by_id,
@@ -116,6 +117,8 @@ def evaluate(
     resume: bool = False,
     runner: str = DEFAULT_RUNNER,
     progress: bool | TextIO = True,
+    episode_timeout_s: float | None = None,
+    retry_crashed: bool = False,
 ) -> dict[str, Any]:
     """Run ``episodes`` and write the run to ``out_dir``.
 
@@ -130,10 +133,16 @@ def evaluate(
         workers: Worker count for a named executor.
         ray_address: Ray cluster address for ``executor="ray"``.
         resume: Continue the run in ``out_dir``: episodes whose last record has
-            ``status="ok"`` are skipped; errors are retried.
+            ``status="ok"`` are skipped, and so are episodes that timed out or killed
+            their worker (unless ``retry_crashed``); episodes that raised are retried.
         runner: Dotted path of the episode runner.
         progress: ``True`` draws a progress bar on stderr, a stream draws there,
             ``False`` draws nothing.
+        episode_timeout_s: Per-episode wall-clock limit for a named executor; an
+            episode past it is recorded as an error (``error_kind="timeout"``) and the
+            run goes on. None: no limit.
+        retry_crashed: With ``resume``, also run again the episodes that timed out or
+            whose worker died.
 
     Returns:
         The summary (also written to ``out_dir/summary.json``); see
@@ -173,12 +182,23 @@ def evaluate(
         _check_resume(saved, run_info)
         if results_path.exists():
             latest = latest_by_id(read_results(results_path))
-            done = {k for k, r in latest.items() if r.get("status") == STATUS_OK}
+            done = {
+                k
+                for k, r in latest.items()
+                if r.get("status") == STATUS_OK
+                or (
+                    not retry_crashed
+                    and r.get("error_kind") is not None
+                    and r.get("error_kind") not in RETRIED_ON_RESUME
+                )
+            }
     # Start the executor before writing anything: an unreachable cluster must leave
     # no half-made run directory behind.
     own = isinstance(executor, str)
     ex: Executor = (
-        make_executor(executor, workers, ray_address) if isinstance(executor, str) else executor
+        make_executor(executor, workers, ray_address, episode_timeout_s)
+        if isinstance(executor, str)
+        else executor
     )
     stream = None if isinstance(progress, bool) else progress
     bar = ProgressBar(0, stream=stream, enabled=False)

@@ -8,7 +8,8 @@ One line of ``results.jsonl`` per finished episode::
      "failure": null | "wrong_pose" | "goal_not_found" | "stuck" |
                 "premature_acceptance" | "correct_region_rejected" | "other",
      "geometry_calls": 3, "steps": 120, "wall_time_s": 4.2,
-     "error": null | "<traceback>", "worker": "pid:1234"}
+     "error": null | "<traceback or reason>",
+     "error_kind": null | "exception" | "timeout" | "worker_died", "worker": "pid:1234"}
 
 Each record is appended, flushed and ``fsync``-ed as soon as its episode ends,
 so a killed run loses at most the episode in flight; ``--resume`` reads the file
@@ -21,6 +22,7 @@ import json
 import math
 import os
 from collections.abc import Iterable, Mapping
+from enum import Enum
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -29,9 +31,11 @@ from anyimagenav.errors import AnyImageNavError, ConfigError
 
 __all__ = [
     "FAILURE_LABELS",
+    "RETRIED_ON_RESUME",
     "STATUS_ERROR",
     "STATUS_OK",
     "VOLATILE_KEYS",
+    "ErrorKind",
     "EvalError",
     "ResultsWriter",
     "comparable",
@@ -50,6 +54,23 @@ FAILURE_LABELS: tuple[str, ...] = (
 
 STATUS_OK = "ok"
 STATUS_ERROR = "error"
+
+
+class ErrorKind(str, Enum):
+    """Why an episode has ``status="error"`` (the record's ``error_kind``)."""
+
+    EXCEPTION = "exception"
+    """The runner raised; ``error`` holds the traceback."""
+    TIMEOUT = "timeout"
+    """The episode ran past the per-episode wall-clock limit and was stopped."""
+    WORKER_DIED = "worker_died"
+    """The worker process died while running it (a segfault, the OOM killer, a kill)."""
+
+
+RETRIED_ON_RESUME: frozenset[str] = frozenset({ErrorKind.EXCEPTION.value})
+"""Error kinds ``--resume`` runs again by default. An episode that hung or killed its
+worker would most likely do it again, so it is retried only when asked
+(``retry_crashed=True``, ``anyimagenav eval --retry-crashed``)."""
 
 VOLATILE_KEYS: tuple[str, ...] = ("wall_time_s", "worker")
 """Record keys that legitimately differ between two runs of the same episode."""

@@ -16,22 +16,27 @@ instance (no arguments) and calls it for every episode, so it may cache scenes.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
+import signal
+import threading
 import time
 import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from anyimagenav.errors import ConfigError
-from anyimagenav.eval.records import STATUS_ERROR, STATUS_OK, encode_record
+from anyimagenav.errors import AnyImageNavError, ConfigError
+from anyimagenav.eval.records import STATUS_ERROR, STATUS_OK, ErrorKind, encode_record
 
 __all__ = [
     "DEFAULT_RUNNER",
     "WORKER_ENV",
     "EpisodeRunner",
     "EpisodeTask",
+    "EpisodeTimeout",
+    "error_record",
     "execute_task",
     "load_runner",
     "preflight",
@@ -111,6 +116,10 @@ def load_runner(path: str) -> EpisodeRunner:
     return runner
 
 
+class EpisodeTimeout(AnyImageNavError, TimeoutError):
+    """An episode ran past its wall-clock limit (raised inside a serial run)."""
+
+
 def _episode_meta(episode: Mapping[str, Any]) -> dict[str, Any]:
     return {
         "task": episode.get("task"),
@@ -119,52 +128,121 @@ def _episode_meta(episode: Mapping[str, Any]) -> dict[str, Any]:
     }
 
 
-def execute_task(task: EpisodeTask) -> dict[str, Any]:
+def error_record(
+    task: EpisodeTask, kind: ErrorKind, message: str, *, wall_time_s: float = 0.0, worker: str = ""
+) -> dict[str, Any]:
+    """The record of an episode that produced no result.
+
+    Args:
+        task: The episode's task.
+        kind: Why (see :class:`~anyimagenav.eval.records.ErrorKind`).
+        message: The traceback or the reason, naming the episode.
+        wall_time_s: Seconds it ran.
+        worker: Which worker ran it (``"pid:N"``).
+    """
+    record: dict[str, Any] = {"episode_id": task.episode_id, "seed": int(task.seed)}
+    record.update(_episode_meta(task.episode))
+    record["worker"] = worker
+    record.update(
+        {
+            "status": STATUS_ERROR,
+            "metrics": {},
+            "failure": None,
+            "geometry_calls": 0,
+            "steps": 0,
+            "error": message,
+            "error_kind": kind.value,
+            "wall_time_s": round(float(wall_time_s), 6),
+        }
+    )
+    return record
+
+
+@contextlib.contextmanager
+def _alarm(timeout_s: float | None, episode_id: str) -> Iterator[None]:
+    """Raise :class:`EpisodeTimeout` in this thread after ``timeout_s`` (POSIX main thread).
+
+    Elsewhere (a non-main thread, Windows) there is no in-process limit: the process
+    executor enforces it from outside instead. A hang inside C code that never returns
+    to the interpreter cannot be interrupted this way either.
+    """
+    usable = (
+        timeout_s is not None
+        and hasattr(signal, "setitimer")
+        and threading.current_thread() is threading.main_thread()
+    )
+    if not usable:
+        yield
+        return
+
+    def on_alarm(signum: int, frame: Any) -> None:
+        raise EpisodeTimeout(
+            f"episode {episode_id!r} exceeded the per-episode limit of {timeout_s:g} s"
+        )
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, float(timeout_s))  # type: ignore[arg-type]
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def execute_task(task: EpisodeTask, timeout_s: float | None = None) -> dict[str, Any]:
     """Run one episode and return its result record; never raises for the episode.
 
     Any ``Exception`` from the runner (a broken scene, a backend fault) becomes a
-    record with ``status="error"`` and the traceback, so the run goes on.
-    ``SystemExit`` and ``KeyboardInterrupt`` propagate: they stop the run.
+    record with ``status="error"``, ``error_kind="exception"`` and the traceback, so
+    the run goes on. ``SystemExit`` and ``KeyboardInterrupt`` propagate: they stop
+    the run.
 
     Args:
         task: The episode, its seed, the config and the runner's dotted path.
+        timeout_s: Wall-clock limit for this episode in seconds, enforced in-process
+            with ``SIGALRM`` where possible (POSIX, main thread); past it the record has
+            ``error_kind="timeout"``. None: no limit.
 
     Returns:
         The record described in :mod:`anyimagenav.eval.records`.
     """
+    t0 = time.perf_counter()
+    worker = f"pid:{os.getpid()}"
+    try:
+        with _alarm(timeout_s, task.episode_id):
+            runner = load_runner(task.runner)
+            out = dict(runner(task.episode, task.config, int(task.seed)))
+            body: dict[str, Any] = {
+                "status": STATUS_OK,
+                "metrics": dict(out.pop("metrics", {})),
+                "failure": out.pop("failure", None),
+                "geometry_calls": int(out.pop("geometry_calls", 0)),
+                "steps": int(out.pop("steps", 0)),
+                "error": None,
+                "error_kind": None,
+            }
+            extra = out.pop("extra", None)
+            if out:
+                body["extra"] = {**(extra or {}), **out}
+            elif extra is not None:
+                body["extra"] = extra
+            encode_record(body)  # fail here (as an episode error) on NaN or non-JSON values
+    except EpisodeTimeout as exc:
+        return error_record(
+            task, ErrorKind.TIMEOUT, str(exc), wall_time_s=time.perf_counter() - t0, worker=worker
+        )
+    except Exception:
+        return error_record(
+            task,
+            ErrorKind.EXCEPTION,
+            traceback.format_exc(),
+            wall_time_s=time.perf_counter() - t0,
+            worker=worker,
+        )
     record: dict[str, Any] = {"episode_id": task.episode_id, "seed": int(task.seed)}
     record.update(_episode_meta(task.episode))
-    record["worker"] = f"pid:{os.getpid()}"
-    t0 = time.perf_counter()
-    try:
-        runner = load_runner(task.runner)
-        out = dict(runner(task.episode, task.config, int(task.seed)))
-        body: dict[str, Any] = {
-            "status": STATUS_OK,
-            "metrics": dict(out.pop("metrics", {})),
-            "failure": out.pop("failure", None),
-            "geometry_calls": int(out.pop("geometry_calls", 0)),
-            "steps": int(out.pop("steps", 0)),
-            "error": None,
-        }
-        extra = out.pop("extra", None)
-        if out:
-            body["extra"] = {**(extra or {}), **out}
-        elif extra is not None:
-            body["extra"] = extra
-        encode_record(body)  # fail here (as an episode error) on NaN or non-JSON values
-        record.update(body)
-    except Exception:
-        record.update(
-            {
-                "status": STATUS_ERROR,
-                "metrics": {},
-                "failure": None,
-                "geometry_calls": 0,
-                "steps": 0,
-                "error": traceback.format_exc(),
-            }
-        )
+    record["worker"] = worker
+    record.update(body)
     record["wall_time_s"] = round(time.perf_counter() - t0, 6)
     return record
 

@@ -3,7 +3,8 @@
 Schema (every key always present; a statistic over no episode is ``null``)::
 
     n_episodes            records in the set (ok + error)
-    n_ok, n_errors        finished episodes, and episodes that raised
+    n_ok, n_errors        finished episodes, and episodes with status "error"
+    errors                {exception, timeout, worker_died}: error counts by error_kind
     success_rate          mean of metrics.success over ok episodes
     spl                   mean of metrics.spl over ok episodes
     eps_pos_m_mean        mean / median final position error (m), ok episodes
@@ -27,7 +28,7 @@ import statistics
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from anyimagenav.eval.records import FAILURE_LABELS, STATUS_OK
+from anyimagenav.eval.records import FAILURE_LABELS, STATUS_OK, ErrorKind
 
 __all__ = ["SUMMARY_KEYS", "summarize"]
 
@@ -35,6 +36,7 @@ SUMMARY_KEYS: tuple[str, ...] = (
     "n_episodes",
     "n_ok",
     "n_errors",
+    "errors",
     "success_rate",
     "spl",
     "eps_pos_m_mean",
@@ -94,10 +96,17 @@ def summarize(records: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
     for r in failed:
         label = r.get("failure")
         failures[label if label in failures else "other"] += 1
+    errors = {kind.value: 0 for kind in ErrorKind}
+    for r in recs:
+        if r.get("status") != STATUS_OK:
+            # Records written before error_kind existed were all exceptions.
+            kind = str(r.get("error_kind") or ErrorKind.EXCEPTION.value)
+            errors[kind] = errors.get(kind, 0) + 1
     return {
         "n_episodes": len(recs),
         "n_ok": len(ok),
         "n_errors": len(recs) - len(ok),
+        "errors": errors,
         "success_rate": _mean(success),
         "spl": _mean(_metric(ok, "spl")),
         "eps_pos_m_mean": _mean(_metric(ok, "eps_pos_m")),

@@ -15,10 +15,17 @@ Behaviour is set under ``config["synthetic"]``:
 - ``crash_once_at`` and ``crash_marker``: the first time episode ``crash_once_at``
   starts, create the file ``crash_marker`` and raise ``SystemExit`` (a crash
   half-way, once: a resumed run with the same config goes through).
+- ``hang_ids``: episode ids that never return (to exercise the per-episode limit),
+- ``segfault_ids``: episode ids whose process dies of ``SIGSEGV`` (to exercise a
+  dying worker; never use it with the serial executor),
+- ``run_log``: a file to which each episode appends its id when it starts (to count
+  how often an episode was run).
 """
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -42,6 +49,14 @@ class SyntheticRunner:
     ) -> dict[str, Any]:
         opts: Mapping[str, Any] = config.get("synthetic", {}) or {}
         episode_id = str(episode["episode_id"])
+        if opts.get("run_log"):
+            with open(str(opts["run_log"]), "a", encoding="utf-8") as fh:
+                fh.write(episode_id + "\n")
+        if episode_id in set(map(str, opts.get("segfault_ids", ()))):
+            os.kill(os.getpid(), signal.SIGSEGV)
+        if episode_id in set(map(str, opts.get("hang_ids", ()))):
+            while True:
+                time.sleep(3600.0)
         crash_at = opts.get("crash_once_at")
         if crash_at is not None and str(crash_at) == episode_id:
             marker = Path(str(opts["crash_marker"]))
