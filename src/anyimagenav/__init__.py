@@ -13,6 +13,7 @@ from anyimagenav.errors import (
     ConfigError,
     ConventionError,
     DegenerateInputError,
+    MapBoundsError,
     MissingDependencyError,
     ShapeError,
 )
@@ -29,6 +30,7 @@ __all__ = [
     "ConfigError",
     "ConventionError",
     "DegenerateInputError",
+    "MapBoundsError",
     "MissingDependencyError",
     "Observation",
     "ShapeError",

@@ -6,6 +6,8 @@ library's own errors; none of them copies the array unless it must.
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Sequence
 
 import numpy as np
@@ -15,12 +17,32 @@ from anyimagenav.errors import ConventionError, DegenerateInputError, ShapeError
 
 __all__ = [
     "as_array",
+    "as_finite_float",
     "as_pose",
     "as_poses",
     "as_rotation",
     "check_finite",
     "check_image",
 ]
+
+
+def as_finite_float(name: str, value: object) -> float:
+    """A real, finite scalar as ``float``.
+
+    Raises:
+        ShapeError: ``value`` is not a real number (a string, a list, a bool, None).
+        DegenerateInputError: It is NaN or infinite.
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        if isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iuf":
+            value = value.item()
+        else:
+            raise ShapeError(name, "a real number", repr(value))
+    v = float(value)  # type: ignore[arg-type]
+    if not math.isfinite(v):
+        raise DegenerateInputError(f"{name} must be finite, got {v}")
+    return v
+
 
 # Tolerance for ||R^T R - I|| and det(R) = 1 on float64 rotations.
 ROTATION_ATOL = 1e-6

@@ -15,6 +15,7 @@ __all__ = [
     "ConfigError",
     "ConventionError",
     "DegenerateInputError",
+    "MapBoundsError",
     "MissingDependencyError",
     "ShapeError",
 ]
@@ -50,6 +51,11 @@ class ConventionError(AnyImageNavError, ValueError):
 class DegenerateInputError(AnyImageNavError, ValueError):
     """Geometry that admits no unique answer: too few, coincident or collinear points,
     zero variance, non-finite values."""
+
+
+class MapBoundsError(DegenerateInputError):
+    """A point or pose lies so far outside the mapped area that holding it would grow a
+    map past its configured extent (a wrong pose, odometry jump or goal estimate)."""
 
 
 class ConfigError(AnyImageNavError, ValueError):

@@ -9,6 +9,7 @@ cameras use OpenCV axes (x right, y down, z forward), poses are 4x4 float64
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,12 +45,26 @@ class CameraIntrinsics:
     def __post_init__(self) -> None:
         for name in ("fx", "fy", "cx", "cy"):
             value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ConfigError(f"CameraIntrinsics.{name} must be a real number, got {value!r}")
             if not math.isfinite(value):
                 raise ConfigError(f"CameraIntrinsics.{name} must be finite, got {value}")
         if self.fx <= 0 or self.fy <= 0:
             raise ConfigError(
                 f"CameraIntrinsics: focal lengths must be > 0, got fx={self.fx}, fy={self.fy}"
             )
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            whole = isinstance(value, numbers.Integral) or (
+                isinstance(value, numbers.Real)
+                and math.isfinite(value)
+                and float(value).is_integer()
+            )
+            if isinstance(value, bool) or not whole:
+                raise ConfigError(
+                    f"CameraIntrinsics.{name} must be a whole number of pixels, got {value!r}"
+                )
+            object.__setattr__(self, name, int(value))
         if self.width <= 0 or self.height <= 0:
             raise ConfigError(
                 f"CameraIntrinsics: width and height must be > 0, got {self.width}x{self.height}"

@@ -266,9 +266,15 @@ class BackendRegistry:
         """The entry for ``name``.
 
         Raises:
-            ConfigError: Unknown name; the message lists the available ones.
+            ConfigError: Not a string, or an unknown name; the message lists the
+                available ones.
         """
         specs = self._all_specs()
+        if not isinstance(name, str):
+            raise ConfigError(
+                f"backend name must be a string, got {type(name).__name__} {name!r}; "
+                f"available: {format_choices(list(specs))}"
+            )
         if name not in specs:
             raise ConfigError(f"unknown backend {name!r}; available: {format_choices(list(specs))}")
         return specs[name]

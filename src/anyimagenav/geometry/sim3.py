@@ -290,26 +290,41 @@ def umeyama(src: ArrayLike, dst: ArrayLike, with_scale: bool = True) -> Sim3:
         raise DegenerateInputError(
             f"umeyama: needs at least 3 point pairs to fix a rotation, got {n}"
         )
+    # Centre and scale each set first, so coordinates far from the origin (or of any
+    # magnitude up to float64's range) neither overflow the covariance nor lose
+    # precision; the similarity is composed back below.
+    normed = []
     for name, pts in (("src", x), ("dst", y)):
-        spread, ratio, _ = _spread_and_conditioning(pts)
-        if _is_coincident(pts, spread):
+        centre = pts.mean(axis=0)
+        centred = pts - centre
+        size = float(np.abs(centred).max(initial=0.0))
+        magnitude = float(np.abs(pts).max(initial=0.0))
+        if size == 0.0 or size <= _EXACT_COINCIDENT_TOL * magnitude:
             raise DegenerateInputError(
                 f"umeyama: {name} points are coincident (zero variance); "
                 "scale and rotation are undetermined"
             )
+        unit = centred / size
+        _, ratio, _ = _spread_and_conditioning(unit)
         if ratio <= _EXACT_COLLINEAR_TOL:
             raise DegenerateInputError(
                 f"umeyama: {name} points are collinear (singular-value ratio {ratio:.1e}); "
                 "the rotation about their line is undetermined"
             )
-    parts = _umeyama_parts(x, y)
+        normed.append((centre, size, unit))
+    (mx, sx, xn), (my, sy, yn) = normed
+    parts = _umeyama_parts(xn, yn)
     if parts.d[1] <= _EXACT_COLLINEAR_TOL * parts.d[0]:
         raise DegenerateInputError(
             "umeyama: the cross-covariance of src and dst has rank < 2; "
             "the rotation is undetermined"
         )
-    c = parts.trace_ds / parts.var_x if with_scale else 1.0  # Eq. 42
-    t = parts.mu_y - c * (parts.rotation @ parts.mu_x)  # Eq. 41
+    # On the unit sets y_n = c_n R x_n + t_n (Eq. 41-42); with x = mx + sx x_n and
+    # y = my + sy y_n this is y = (sy c_n / sx) R x + my + sy t_n - (sy c_n / sx) R mx.
+    c_n = parts.trace_ds / parts.var_x if with_scale else sx / sy  # Eq. 42
+    t_n = parts.mu_y - c_n * (parts.rotation @ parts.mu_x)  # Eq. 41
+    c = c_n * sy / sx
+    t = my + sy * t_n - c * (parts.rotation @ mx)
     return Sim3(c, parts.rotation, t)
 
 

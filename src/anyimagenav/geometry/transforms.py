@@ -12,8 +12,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from anyimagenav._validate import as_array, as_pose, as_rotation
-from anyimagenav.errors import DegenerateInputError
+from anyimagenav._validate import as_array, as_finite_float, as_pose, as_rotation
+from anyimagenav.errors import DegenerateInputError, ShapeError
 
 __all__ = [
     "camera_yaw_pitch",
@@ -31,20 +31,38 @@ __all__ = [
 
 
 def rot_x(angle_rad: float) -> NDArray[np.float64]:
-    """(3, 3) rotation by ``angle_rad`` about +X (right-handed)."""
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    """(3, 3) rotation by ``angle_rad`` about +X (right-handed).
+
+    Raises:
+        ShapeError: ``angle_rad`` is not a real number.
+        DegenerateInputError: It is not finite.
+    """
+    a = as_finite_float("angle_rad", angle_rad)
+    c, s = math.cos(a), math.sin(a)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
 
 
 def rot_y(angle_rad: float) -> NDArray[np.float64]:
-    """(3, 3) rotation by ``angle_rad`` about +Y (right-handed)."""
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    """(3, 3) rotation by ``angle_rad`` about +Y (right-handed).
+
+    Raises:
+        ShapeError: ``angle_rad`` is not a real number.
+        DegenerateInputError: It is not finite.
+    """
+    a = as_finite_float("angle_rad", angle_rad)
+    c, s = math.cos(a), math.sin(a)
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 def rot_z(angle_rad: float) -> NDArray[np.float64]:
-    """(3, 3) rotation by ``angle_rad`` about +Z (right-handed)."""
-    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    """(3, 3) rotation by ``angle_rad`` about +Z (right-handed).
+
+    Raises:
+        ShapeError: ``angle_rad`` is not a real number.
+        DegenerateInputError: It is not finite.
+    """
+    a = as_finite_float("angle_rad", angle_rad)
+    c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
@@ -99,8 +117,22 @@ def transform_points(a_from_b: ArrayLike, points_b: ArrayLike) -> NDArray[np.flo
 
 
 def wrap_angle(angle_rad: float | NDArray[np.float64]) -> float | NDArray[np.float64]:
-    """Wrap an angle (or array of angles) to [-pi, pi)."""
-    wrapped = (np.asarray(angle_rad) + math.pi) % (2.0 * math.pi) - math.pi
+    """Wrap an angle (or array of angles) to [-pi, pi).
+
+    Raises:
+        ShapeError: Not a real number or a numeric array.
+        DegenerateInputError: A NaN or infinite angle (it has no wrapped value).
+    """
+    if np.ndim(angle_rad) == 0:
+        a: float | NDArray[np.float64] = as_finite_float("angle_rad", angle_rad)
+    else:
+        arr = np.asarray(angle_rad)
+        if arr.dtype.kind not in "iuf":
+            raise ShapeError("angle_rad", "real numbers", f"dtype {arr.dtype}")
+        if not np.isfinite(arr).all():
+            raise DegenerateInputError("angle_rad must be finite (it holds NaN or inf)")
+        a = arr.astype(np.float64)
+    wrapped = (np.asarray(a) + math.pi) % (2.0 * math.pi) - math.pi
     if np.ndim(wrapped) == 0:
         return float(wrapped)
     return np.asarray(wrapped, dtype=np.float64)

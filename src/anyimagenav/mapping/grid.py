@@ -24,9 +24,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from anyimagenav._validate import as_array
-from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav.errors import ConfigError, MapBoundsError, ShapeError
 
-__all__ = ["GridSpec", "embed"]
+__all__ = ["MAX_GRID_CELLS", "GridSpec", "embed"]
+
+MAX_GRID_CELLS = 100_000_000
+"""Most cells any grid may have (10,000 x 10,000: 500 m square at 5 cm cells, ~0.1 GB
+per bool layer). A request beyond it is a bad pose or point, not a building."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +67,12 @@ class GridSpec:
             raise ConfigError(f"GridSpec.shape must be (rows, cols), got {self.shape!r}") from exc
         if rows <= 0 or cols <= 0 or (rows, cols) != tuple(self.shape):
             raise ConfigError(f"GridSpec.shape must be two positive integers, got {self.shape!r}")
+        if rows * cols > MAX_GRID_CELLS:
+            raise ConfigError(
+                f"GridSpec.shape {rows} x {cols} has {rows * cols:.3g} cells, more than the "
+                f"{MAX_GRID_CELLS:.3g} any map may hold ({math.sqrt(MAX_GRID_CELLS) * self.cell_m:.0f} m "
+                "square at this cell size): a pose or point far outside the scene?"
+            )
         object.__setattr__(self, "origin_xy_m", (ox, oy))
         object.__setattr__(self, "cell_m", float(self.cell_m))
         object.__setattr__(self, "shape", (rows, cols))
@@ -177,7 +187,13 @@ class GridSpec:
             (self.rows + before_rows + after_rows, self.cols + before_cols + after_cols),
         )
 
-    def grown_to_contain(self, xy_m: ArrayLike, margin_m: float, chunk_m: float = 4.0) -> GridSpec:
+    def grown_to_contain(
+        self,
+        xy_m: ArrayLike,
+        margin_m: float,
+        chunk_m: float = 4.0,
+        max_extent_m: float | None = None,
+    ) -> GridSpec:
         """The smallest grid grown in ``chunk_m`` steps that holds ``xy_m`` +- ``margin_m``.
 
         Returns ``self`` when nothing needs to grow, so callers can test ``is``.
@@ -186,6 +202,11 @@ class GridSpec:
             xy_m: (N, 2) or (2,) world points that must be inside.
             margin_m: Clearance from every point to the grid border.
             chunk_m: Growth granularity (fewer, larger reallocations).
+            max_extent_m: Longest side the grown grid may have (None: only the global
+                :data:`MAX_GRID_CELLS` cap).
+
+        Raises:
+            MapBoundsError: The grown grid would be longer than ``max_extent_m``.
         """
         pts, _ = _as_pairs("xy_m", xy_m)
         if not (math.isfinite(margin_m) and margin_m >= 0):
@@ -206,6 +227,14 @@ class GridSpec:
         a_r = pad(float(pts[:, 1].max()) + margin_m - y1)
         if b_c == a_c == b_r == a_r == 0:
             return self
+        side_m = max(self.rows + b_r + a_r, self.cols + b_c + a_c) * self.cell_m
+        if max_extent_m is not None and side_m > max_extent_m:
+            far = pts[np.argmax(np.abs(pts - np.array([(x0 + x1) / 2, (y0 + y1) / 2])).max(axis=1))]
+            raise MapBoundsError(
+                f"the point ({far[0]:.4g}, {far[1]:.4g}) m would grow the map to {side_m:.4g} m, "
+                f"beyond its max_extent_m = {max_extent_m:g} m (the map covers x "
+                f"{x0:.4g}..{x1:.4g}, y {y0:.4g}..{y1:.4g}): a wrong pose or estimate?"
+            )
         return self.grown(b_r, a_r, b_c, a_c)
 
     def recentered(self, xy_m: ArrayLike) -> GridSpec:

@@ -32,7 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav._validate import as_array
+from anyimagenav.errors import ConfigError, MapBoundsError, ShapeError
 from anyimagenav.geometry import unproject_depth
 from anyimagenav.mapping.grid import GridSpec, embed
 from anyimagenav.types import Observation
@@ -52,6 +53,10 @@ class OccupancyMapConfig:
     """Grow the map when the sensor range reaches its border (else clip)."""
     grow_chunk_m: float = 4.0
     """Growth granularity in metres (fewer, larger reallocations)."""
+    max_extent_m: float = 250.0
+    """Longest side the map may grow to (250 m = 5,000 cells: larger than any building
+    of the benchmarks). A pose or point that would need more raises
+    :class:`~anyimagenav.errors.MapBoundsError` instead of allocating gigabytes."""
     floor_z_m: float = 0.0
     """World z of the floor; heights are measured from it (unless ``camera_height_m``)."""
     camera_height_m: float | None = None
@@ -75,7 +80,14 @@ class OccupancyMapConfig:
     """Ray-marching step for the explored sweep, in cells."""
 
     def __post_init__(self) -> None:
-        for name in ("cell_m", "initial_size_m", "grow_chunk_m", "max_range_m", "ray_step_cells"):
+        for name in (
+            "cell_m",
+            "initial_size_m",
+            "grow_chunk_m",
+            "max_extent_m",
+            "max_range_m",
+            "ray_step_cells",
+        ):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError(f"OccupancyMapConfig.{name} must be finite and > 0, got {v}")
@@ -174,17 +186,28 @@ class OccupancyMap:
 
     # ------------------------------------------------------------------ updates
     def ensure_contains(self, xy_m: NDArray[np.float64], margin_m: float) -> None:
-        """Create or grow the grid so ``xy_m`` (N, 2) lies ``margin_m`` inside it."""
+        """Create or grow the grid so ``xy_m`` (N, 2) lies ``margin_m`` inside it.
+
+        Raises:
+            DegenerateInputError: Non-finite points.
+            MapBoundsError: The grid would grow beyond ``config.max_extent_m`` (the map
+                is left as it was).
+        """
         cfg = self.config
-        pts = np.atleast_2d(np.asarray(xy_m, dtype=np.float64))
+        pts = as_array("xy_m", np.atleast_2d(np.asarray(xy_m, dtype=np.float64)), (None, 2))
         if self._spec is None:
             centre = pts.mean(axis=0)
             size = max(cfg.initial_size_m, 2 * margin_m + float(np.ptp(pts, axis=0).max()))
+            if size > cfg.max_extent_m:
+                raise MapBoundsError(
+                    f"the first points span {size:.4g} m, beyond the map's max_extent_m = "
+                    f"{cfg.max_extent_m:g} m"
+                )
             self._set_spec(GridSpec.centered_at(centre, size, cfg.cell_m))
             return
         if not cfg.grow:
             return
-        new = self._spec.grown_to_contain(pts, margin_m, cfg.grow_chunk_m)
+        new = self._spec.grown_to_contain(pts, margin_m, cfg.grow_chunk_m, cfg.max_extent_m)
         if new is not self._spec:
             self._set_spec(new)
 

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from anyimagenav._optional import require
-from anyimagenav._validate import as_array
+from anyimagenav._validate import as_array, as_finite_float
 from anyimagenav.actions import DiscreteAction
 from anyimagenav.errors import ConfigError, DegenerateInputError, ShapeError
 from anyimagenav.mapping.grid import GridSpec
@@ -294,8 +294,7 @@ def _check_inputs(
         raise ConfigError(f"grid_kind must be 'obstacles' or 'traversable', got {grid_kind!r}")
     start = as_array("start_xy", start_xy, (2,))
     target = as_array("target_xy", target_xy, (2,))
-    if not math.isfinite(float(start_yaw_rad)):
-        raise DegenerateInputError(f"start_yaw_rad: must be finite, got {start_yaw_rad}")
+    as_finite_float("start_yaw_rad", start_yaw_rad)  # a number, finite
     start_rc = spec.world_to_cell(start)
     target_rc = spec.world_to_cell(target)
     x0, x1, y0, y1 = spec.bounds_xy_m

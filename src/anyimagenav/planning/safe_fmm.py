@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import time
 from dataclasses import dataclass
 
@@ -227,6 +228,8 @@ class SafeFMMPlanner:
         s_rc = start_rc - np.array([r0, c0])
         safe = (self._clearance(obst, spec.cell_m, grid_kind) >= cfg.agent_radius_m) & ~obst
         _paint_disk(safe, s_rc, cfg.agent_radius_m / spec.cell_m, value=True, keep=~obst)
+        if isinstance(downsample, bool) or not isinstance(downsample, numbers.Integral):
+            raise ConfigError(f"downsample must be a whole number >= 1, got {downsample!r}")
         if downsample < 1:
             raise ConfigError(f"downsample must be >= 1, got {downsample}")
         if downsample == 1:
