@@ -44,6 +44,7 @@ from anyimagenav.localization.refiner import PoseRefiner
 from anyimagenav.localization.verifier import GeometryVerifier
 from anyimagenav.mapping.grid import GridSpec
 from anyimagenav.mapping.occupancy import OccupancyMap
+from anyimagenav.mapping.relevance import RelevanceMap
 from anyimagenav.planning.fmm import FMMPlanner, FMMPlannerConfig
 from anyimagenav.planning.result import PlanResult
 from anyimagenav.planning.safe_fmm import SafeFMMPlanner
@@ -209,6 +210,12 @@ class AnyImageNavAgent:
     def estimate(self) -> GoalEstimate | None:
         """The goal estimate being pursued (None before localization)."""
         return self._estimate
+
+    @property
+    def relevance(self) -> RelevanceMap:
+        """The fused relevance map (Eq. 1-4) of the current episode (read it, do not update it)."""
+        relevance: RelevanceMap = self._explorer.relevance
+        return relevance
 
     # ------------------------------------------------------------------ act
     def act(self, observation: Observation | Mapping[str, Any]) -> AgentAction:
