@@ -58,7 +58,8 @@ def run_scene(
 ) -> list[dict[str, Any]]:
     """All episodes of one scene (one worker builds its scene and simulator once)."""
     scene_seed, per_scene, difficulties, mode, max_steps, episode_seed, gate_q, always = args
-    from anyimagenav.agent import AnyImageNavAgent, run_episode
+    from anyimagenav.agent import AnyImageNavAgent
+    from anyimagenav.eval import run_episode
     from anyimagenav.sim import MeshSimulator, ProceduralScene, SimConfig
     from anyimagenav.sim.episodes import generate_episodes
 

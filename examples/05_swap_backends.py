@@ -35,9 +35,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from anyimagenav.agent import AgentConfig, AnyImageNavAgent, BackendsConfig, run_episode
+from anyimagenav.agent import AgentConfig, AnyImageNavAgent, BackendsConfig
 from anyimagenav.backends import registry
 from anyimagenav.errors import BackendError, ConfigError, MissingDependencyError
+from anyimagenav.eval import run_episode
 from anyimagenav.mapping import RelevanceGateConfig
 from anyimagenav.sim import (
     MeshSimulator,

@@ -133,7 +133,8 @@ def main() -> None:
     assert NAME in registry.available("geometry")
 
     # 3. Use it by name: the agent config stays plain data.
-    from anyimagenav.agent import AgentConfig, AnyImageNavAgent, BackendsConfig, run_episode
+    from anyimagenav.agent import AgentConfig, AnyImageNavAgent, BackendsConfig
+    from anyimagenav.eval import run_episode
     from anyimagenav.sim import (
         MeshSimulator,
         ProceduralScene,

@@ -20,7 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from anyimagenav.agent import AgentConfig, AnyImageNavAgent, run_episode
+from anyimagenav.agent import AgentConfig, AnyImageNavAgent
+from anyimagenav.eval import run_episode
 from anyimagenav.sim import (
     MeshSimulator,
     ProceduralScene,

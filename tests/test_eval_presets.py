@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from anyimagenav.errors import ConfigError
-from anyimagenav.eval.episode_io import load_episode_file, read_json_file
+from anyimagenav.eval.episode_io import load_episode_file
+from anyimagenav.eval.episode_set import read_json_file
 from anyimagenav.eval.overrides import apply_overrides, merge_overrides, nest_dotted
 from anyimagenav.eval.presets import ABLATIONS, PRESETS, resolve_config
 
@@ -90,7 +91,7 @@ def test_ablation_rows_are_the_papers() -> None:
 
 
 def test_every_ablation_preset_builds_a_valid_agent_config() -> None:
-    agent_runner = pytest.importorskip("anyimagenav.eval.agent_runner")
+    agent_runner = pytest.importorskip("anyimagenav.apps.agent_runner")
     expect = {
         "s_only": lambda a: (
             (a.scorer.w_s, a.scorer.w_d, a.scorer.w_h, a.scorer.w_e) == (1, 0, 0, 0)
@@ -116,7 +117,7 @@ def test_every_ablation_preset_builds_a_valid_agent_config() -> None:
 
 
 def test_task_settings_reach_the_simulator_and_the_agent() -> None:
-    agent_runner = pytest.importorskip("anyimagenav.eval.agent_runner")
+    agent_runner = pytest.importorskip("anyimagenav.apps.agent_runner")
     task = {"action_space": "continuous", "sensor": {"width": 64, "height": 48, "hfov_deg": 79.0},
             "forward_step_m": 0.2, "turn_deg": 15.0, "max_steps": 77}  # fmt: skip
     agent_cfg, sim_cfg, _ = agent_runner.build_configs({"task": task, "sim": {"look_deg": 20.0}})

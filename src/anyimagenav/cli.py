@@ -156,7 +156,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from anyimagenav.viz.demo import run_demo
+    from anyimagenav.apps.demo import run_demo
 
     result = run_demo(
         out_dir=args.out,

@@ -1,4 +1,4 @@
-"""Shared vocabulary: camera intrinsics and the per-step observation.
+"""Shared vocabulary: camera intrinsics, the per-step observation, the agent seam.
 
 Frames and units follow ``docs/conventions.md``: world is Z-up in metres,
 cameras use OpenCV axes (x right, y down, z forward), poses are 4x4 float64
@@ -10,14 +10,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav._validate import as_array, as_pose, check_image
+from anyimagenav.actions import AgentAction
 from anyimagenav.errors import ConfigError, ShapeError
 
-__all__ = ["CameraIntrinsics", "Observation"]
+__all__ = ["Agent", "CameraIntrinsics", "Observation"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -161,3 +163,21 @@ class Observation:
     def width(self) -> int:
         """Image width W in pixels."""
         return int(self.rgb.shape[1])
+
+
+@runtime_checkable
+class Agent(Protocol):
+    """What a navigating agent is to a simulator loop: habitat-lab's ``reset`` / ``act``.
+
+    The reference :class:`~anyimagenav.agent.AnyImageNavAgent` is one; so is any class of
+    yours with these two methods (no base class to inherit).
+    :func:`anyimagenav.eval.episode.run_episode` runs and scores any ``Agent``.
+    """
+
+    def reset(
+        self, goal_image: NDArray[np.uint8], goal_intrinsics: CameraIntrinsics | None = None
+    ) -> None:
+        """Start an episode toward ``goal_image`` ((H, W, 3) uint8, intrinsics if known)."""
+
+    def act(self, observation: Observation) -> AgentAction:
+        """The next action for ``observation`` (``DiscreteAction.STOP`` ends the episode)."""

@@ -1,8 +1,9 @@
 """The reference agent: every component composed into the paper's cascade.
 
 :class:`AnyImageNavAgent` has habitat-lab's ``reset()`` / ``act(observation)``
-shape; :class:`HabitatAgentAdapter` drops it into ``habitat.Benchmark``;
-:func:`run_episode` runs and scores it in any simulator.
+shape (:class:`anyimagenav.types.Agent`); :class:`HabitatAgentAdapter` drops it into
+``habitat.Benchmark``; :func:`anyimagenav.eval.episode.run_episode` runs and scores it
+in any simulator. Importing this package loads no evaluation or simulator code.
 """
 
 from anyimagenav.agent.agent import AnyImageNavAgent, GoalEstimate
@@ -21,7 +22,6 @@ from anyimagenav.agent.habitat import (
     habitat_action,
     pose_from_gps_compass,
 )
-from anyimagenav.agent.runner import EpisodeResult, failure_label, run_episode
 from anyimagenav.agent.trace import NavState, StepRecord, action_to_str
 
 __all__ = [
@@ -31,7 +31,6 @@ __all__ = [
     "ApproachConfig",
     "BackendsConfig",
     "CascadeConfig",
-    "EpisodeResult",
     "ExploreConfig",
     "GoalEstimate",
     "HabitatAdapterConfig",
@@ -40,8 +39,6 @@ __all__ = [
     "StepRecord",
     "StuckConfig",
     "action_to_str",
-    "failure_label",
     "habitat_action",
     "pose_from_gps_compass",
-    "run_episode",
 ]

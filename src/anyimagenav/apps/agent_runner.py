@@ -1,5 +1,9 @@
 """The default episode runner: the reference agent in the built-in simulator.
 
+A composition (the ``apps`` layer): it builds agents and simulators from a JSON
+run configuration, runs them through :func:`anyimagenav.eval.episode.run_episode`
+and, with ``--rerun``, hands a rerun logging callback to the simulator wrapper.
+
 :class:`AgentEpisodeRunner` is what ``anyimagenav eval`` runs per episode. One
 instance lives in each worker; it keeps the last few scenes it built (procedural
 scenes take seconds to generate) and builds a fresh simulator and a fresh agent
@@ -26,26 +30,34 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from anyimagenav.actions import AgentAction
+from anyimagenav.agent import AgentConfig, AnyImageNavAgent, action_to_str
+from anyimagenav.eval.episode import ExplainedAgent, run_episode
 from anyimagenav.eval.overrides import apply_overrides
+from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS, episode_from_record
+from anyimagenav.exploration import FrontierScorerConfig
+from anyimagenav.mapping.relevance import RelevanceGateConfig, RelevanceMapConfig
+from anyimagenav.sim import MeshSimulator, SimConfig, Simulator
+from anyimagenav.sim.scenes import Scene, scene_from_ref
+from anyimagenav.types import Observation
+from anyimagenav.viz.bev import render_bev
+from anyimagenav.viz.frames import agent_bev_layers, state_lines
+from anyimagenav.viz.recorder import RecordingSimulator
+from anyimagenav.viz.rerun_log import RerunLogger
 
 __all__ = ["AgentEpisodeRunner", "build_configs"]
 
 _SCENE_CACHE_SIZE = 2
 
-
-def _default_types() -> dict[str, Any]:
-    # AgentConfig fields whose default is None ("the component's defaults").
-    from anyimagenav.exploration import FrontierScorerConfig
-    from anyimagenav.mapping.relevance import RelevanceGateConfig, RelevanceMapConfig
-
-    return {
-        "relevance": RelevanceMapConfig,
-        "gate": RelevanceGateConfig,
-        "scorer": FrontierScorerConfig,
-    }
+# AgentConfig fields whose default is None ("the component's defaults").
+_DEFAULT_TYPES: dict[str, Any] = {
+    "relevance": RelevanceMapConfig,
+    "gate": RelevanceGateConfig,
+    "scorer": FrontierScorerConfig,
+}
 
 
-def build_configs(config: Mapping[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
+def build_configs(config: Mapping[str, Any]) -> tuple[AgentConfig, SimConfig, dict[str, Any]]:
     """``(AgentConfig, SimConfig, task settings)`` from a run configuration.
 
     Task settings come first (the simulator's sensor and step sizes, and the
@@ -55,10 +67,6 @@ def build_configs(config: Mapping[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
     Raises:
         ConfigError: Unknown keys or invalid values (the message names the key).
     """
-    from anyimagenav.agent import AgentConfig
-    from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS
-    from anyimagenav.sim import SimConfig
-
     task = {**DEFAULT_SETTINGS, **dict(config.get("task") or {})}
     sim_base = {
         "sensor": dict(task.get("sensor") or {}),
@@ -78,7 +86,7 @@ def build_configs(config: Mapping[str, Any]) -> tuple[Any, Any, dict[str, Any]]:
         },
         "max_steps": int(task["max_steps"]),
     }
-    types = _default_types()
+    types = _DEFAULT_TYPES
     agent_cfg = apply_overrides(AgentConfig(), agent_base, prefix="task", default_types=types)
     agent_cfg = apply_overrides(
         agent_cfg, dict(config.get("agent") or {}), prefix="agent", default_types=types
@@ -96,7 +104,7 @@ class AgentEpisodeRunner:
     """``runner(episode_record, config, seed) -> result`` with the reference agent."""
 
     def __init__(self) -> None:
-        self._scenes: OrderedDict[str, Any] = OrderedDict()
+        self._scenes: OrderedDict[str, Scene] = OrderedDict()
         # Ray-cast threads: all cores in a serial run, one per process/Ray worker.
         self._sim_threads = int(os.environ.get("ANYIMAGENAV_SIM_THREADS", "0") or 0)
 
@@ -108,8 +116,6 @@ class AgentEpisodeRunner:
             MissingDependencyError: A backend's package is missing.
             BackendError: A backend cannot be built (e.g. no local weights).
         """
-        from anyimagenav.agent import AnyImageNavAgent
-
         agent_cfg, _, _ = build_configs(config)
         AnyImageNavAgent(agent_cfg)
         if (config.get("rerun") or {}).get("dir"):
@@ -117,9 +123,7 @@ class AgentEpisodeRunner:
 
             require("rerun", extra="viz", purpose="rerun logging (--rerun)")
 
-    def _scene(self, ref: Mapping[str, Any]) -> Any:
-        from anyimagenav.sim.scenes import scene_from_ref
-
+    def _scene(self, ref: Mapping[str, Any]) -> Scene:
         key = json.dumps(dict(ref), sort_keys=True)
         if key in self._scenes:
             self._scenes.move_to_end(key)
@@ -134,9 +138,7 @@ class AgentEpisodeRunner:
         self, episode: Mapping[str, Any], config: Mapping[str, Any], seed: int
     ) -> dict[str, Any]:
         """Run one episode and return its result fields."""
-        from anyimagenav.agent import AnyImageNavAgent, run_episode
-        from anyimagenav.eval.sim_episodes import episode_from_record
-        from anyimagenav.sim import MeshSimulator
+        from anyimagenav.agent import AnyImageNavAgent
 
         agent_cfg, sim_cfg, task = build_configs(config)
         ep = episode_from_record(episode)
@@ -144,9 +146,9 @@ class AgentEpisodeRunner:
         # The simulator derives its per-episode noise from (seed, episode id) itself;
         # ours already depends on both.
         sim_cfg = apply_overrides(sim_cfg, {"seed": int(seed) % (2**31)}, prefix="sim")
-        sim: Any = MeshSimulator(scene, sim_cfg, nthreads=self._sim_threads)
+        sim: Simulator = MeshSimulator(scene, sim_cfg, nthreads=self._sim_threads)
         agent = AnyImageNavAgent(agent_cfg)
-        logger = None
+        logger: RerunLogger | None = None
         rerun_dir = (config.get("rerun") or {}).get("dir")
         if rerun_dir:
             sim, logger = _with_rerun(sim, agent, Path(rerun_dir) / f"{ep.episode_id}.rrd")
@@ -176,18 +178,16 @@ class AgentEpisodeRunner:
         }
 
 
-def _with_rerun(sim: Any, agent: Any, path: Path) -> tuple[Any, Any]:
-    from anyimagenav.agent import action_to_str
-    from anyimagenav.viz.frames import agent_bev_layers, state_lines
-    from anyimagenav.viz.recorder import RecordingSimulator
-    from anyimagenav.viz.rerun_log import RerunLogger
-
+def _with_rerun(
+    sim: Simulator, agent: AnyImageNavAgent, path: Path
+) -> tuple[Simulator, RerunLogger]:
+    # Rerun logging is a step callback around the simulator: the episode loop (eval)
+    # never knows it is there.
     logger = RerunLogger(path)
     state: dict[str, Any] = {"goal_logged": False}
+    explained: ExplainedAgent = agent  # what run_episode reads of it, checked statically
 
-    def on_step(obs: Any, action: Any) -> None:
-        from anyimagenav.viz.bev import render_bev
-
+    def on_step(obs: Observation, action: AgentAction) -> None:
         goal = sim.goal_image()
         if not state["goal_logged"]:
             logger.log_goal(goal.rgb, goal.world_from_cam_gt)
@@ -198,7 +198,7 @@ def _with_rerun(sim: Any, agent: Any, path: Path) -> tuple[Any, Any]:
             goal_world_from_cam=goal.world_from_cam_gt,
             path_xy=wrapped.trajectory_xy,
         )
-        est = agent.estimate
+        est = explained.estimate
         logger.log_step(
             obs.step,
             obs,

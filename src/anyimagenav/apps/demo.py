@@ -18,7 +18,25 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from anyimagenav.agent import AnyImageNavAgent, action_to_str
+from anyimagenav.apps.agent_runner import build_configs
 from anyimagenav.errors import ConfigError
+from anyimagenav.eval.episode import run_episode
+from anyimagenav.eval.harness import write_json_atomic
+from anyimagenav.eval.presets import resolve_config
+from anyimagenav.geometry import yaw_of
+from anyimagenav.sim import MeshSimulator, ProceduralScene
+from anyimagenav.sim.episodes import TaskSettings, generate_episodes
+from anyimagenav.sim.render import save_png as save_sim_png
+from anyimagenav.sim.render import topdown_image
+from anyimagenav.types import Observation
+from anyimagenav.viz.bev import render_bev
+from anyimagenav.viz.canvas import save_png
+from anyimagenav.viz.frames import agent_bev_layers, compose_frame, state_lines
+from anyimagenav.viz.recorder import RecordingSimulator
+from anyimagenav.viz.video import VideoSink
 
 __all__ = ["run_demo"]
 
@@ -63,17 +81,6 @@ def run_demo(
     Raises:
         ConfigError: Bad arguments.
     """
-    from anyimagenav.agent import AnyImageNavAgent, action_to_str, run_episode
-    from anyimagenav.eval.agent_runner import build_configs
-    from anyimagenav.eval.harness import write_json_atomic
-    from anyimagenav.sim import MeshSimulator, ProceduralScene
-    from anyimagenav.sim.episodes import TaskSettings, generate_episodes
-    from anyimagenav.viz.bev import render_bev
-    from anyimagenav.viz.canvas import save_png
-    from anyimagenav.viz.frames import agent_bev_layers, compose_frame, state_lines
-    from anyimagenav.viz.recorder import RecordingSimulator
-    from anyimagenav.viz.video import VideoSink
-
     if difficulty not in ("easy", "medium", "hard"):
         raise ConfigError(f"difficulty must be easy, medium or hard, got {difficulty!r}")
     t0 = time.perf_counter()
@@ -85,8 +92,6 @@ def run_demo(
         "sensor": {"width": int(resolution[0]), "height": int(resolution[1])},
         "max_steps": int(max_steps),
     }
-    from anyimagenav.eval.presets import resolve_config
-
     run_config = resolve_config(config)
     agent_cfg, sim_cfg, task = build_configs({**run_config, "task": settings})
     scene = ProceduralScene(seed)
@@ -98,7 +103,7 @@ def run_demo(
     agent = AnyImageNavAgent(agent_cfg)
     sink = VideoSink(out / "episode", fps=fps) if video else None
 
-    def frame(obs: Any, action_text: str) -> None:
+    def frame(obs: Observation, action_text: str) -> None:
         if sink is None:
             return
         goal = sim.goal_image()
@@ -134,12 +139,6 @@ def run_demo(
         )
     # Ground truth (the simulator's navigable area, the driven path, start and goal
     # camera) beside the agent's own map in bev.png.
-    import numpy as np
-
-    from anyimagenav.geometry import yaw_of
-    from anyimagenav.sim.render import save_png as save_sim_png
-    from anyimagenav.sim.render import topdown_image
-
     final = sim.agent_world_from_cam()
     topdown_path = out / "scene_topdown.png"
     save_sim_png(

@@ -1,30 +1,119 @@
-"""Run the agent through one episode of a simulator and score it.
+"""Run any agent through one episode of a simulator and score it.
 
 :func:`run_episode` is the loop every evaluation uses: reset the simulator and
 the agent, step until the agent says STOP or the step budget runs out, then
 compute the paper's metrics (:mod:`anyimagenav.eval.metrics`) from the
-simulator's ground truth and label the failure mode from the agent's trace.
-The ground-truth accessors are read here, by the evaluator, never by the agent.
+simulator's ground truth. The agent is anything with ``reset`` / ``act``
+(:class:`~anyimagenav.types.Agent`); an agent that also explains itself
+(:class:`ExplainedAgent`, as the reference agent does) gets its failure labelled
+from its trace (:func:`failure_label`) and its backend calls counted. The
+ground-truth accessors are read here, by the evaluator, never by the agent.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import NDArray
 
 from anyimagenav.actions import DiscreteAction
-from anyimagenav.agent.agent import AnyImageNavAgent
-from anyimagenav.agent.trace import NavState
 from anyimagenav.errors import ConfigError
 from anyimagenav.eval import metrics
 from anyimagenav.geometry.transforms import yaw_of
-from anyimagenav.sim.base import Simulator
+from anyimagenav.types import Agent
 
-__all__ = ["EpisodeResult", "failure_label", "run_episode"]
+if TYPE_CHECKING:
+    from anyimagenav.sim.base import Simulator
+
+__all__ = [
+    "EpisodeResult",
+    "EstimateView",
+    "ExplainedAgent",
+    "TraceStep",
+    "failure_label",
+    "run_episode",
+]
+
+UNEXPLAINED = "other"
+"""The failure label of an agent that does not explain itself (see :class:`ExplainedAgent`)."""
+
+
+class EstimateView(Protocol):
+    """The parts of an agent's goal estimate that the evaluator reads."""
+
+    @property
+    def world_from_cam(self) -> NDArray[np.float64]:
+        """(4, 4) estimated goal camera pose."""
+        ...
+
+    @property
+    def yaw_rad(self) -> float:
+        """Estimated goal heading."""
+        ...
+
+
+class TraceStep(Protocol):
+    """The parts of one step of an agent's trace that :func:`failure_label` reads."""
+
+    @property
+    def agent_xy(self) -> tuple[float, float]:
+        """Agent position at this step."""
+        ...
+
+    @property
+    def verified(self) -> bool | None:
+        """Verification decision this step (None: not run)."""
+        ...
+
+    @property
+    def localized(self) -> bool | None:
+        """Localization decision this step (None: not run)."""
+        ...
+
+
+@runtime_checkable
+class ExplainedAgent(Agent, Protocol):
+    """An :class:`~anyimagenav.types.Agent` that tells the evaluator what it did.
+
+    :class:`~anyimagenav.agent.AnyImageNavAgent` is one. :func:`run_episode` labels the
+    failure of such an agent from its trace and counts its backend calls; any other
+    agent is scored on the paper's metrics alone (failure label ``"other"``).
+    """
+
+    @property
+    def estimate(self) -> EstimateView | None:
+        """The goal estimate being pursued (None before localization)."""
+        ...
+
+    @property
+    def trace(self) -> Sequence[TraceStep]:
+        """One record per ``act`` call of the current episode."""
+        ...
+
+    @property
+    def stop_reason(self) -> str:
+        """Why the agent stopped (``"stuck"`` when it gave up after its recoveries)."""
+        ...
+
+    @property
+    def was_stuck(self) -> bool:
+        """Whether stuck recovery was ever triggered in this episode."""
+        ...
+
+    @property
+    def geometry_calls(self) -> int:
+        """Geometry-backend calls in the current episode."""
+        ...
+
+    @property
+    def faults(self) -> int:
+        """Backend faults survived in the current episode."""
+        ...
 
 
 @dataclass(slots=True)
@@ -56,7 +145,8 @@ class EpisodeResult:
     faults: int
     """Backend faults the agent survived."""
     failure: str | None
-    """None on success, else one of the paper's failure modes (see :func:`failure_label`)."""
+    """None on success, else one of the paper's failure modes (see :func:`failure_label`),
+    or ``"other"`` for an agent that does not explain itself."""
     stop_reason: str
     """The agent's own account of why it stopped."""
     success_distance_m: float
@@ -95,7 +185,7 @@ class EpisodeResult:
 
 
 def failure_label(
-    agent: AnyImageNavAgent,
+    agent: ExplainedAgent,
     goal_world_from_cam: np.ndarray,
     *,
     success: bool,
@@ -151,7 +241,7 @@ def failure_label(
 def run_episode(
     sim: Simulator,
     episode: Any,
-    agent: AnyImageNavAgent,
+    agent: Agent,
     *,
     success_distance_m: float = 1.0,
     max_steps: int | None = None,
@@ -162,10 +252,13 @@ def run_episode(
     Args:
         sim: Any :class:`~anyimagenav.sim.base.Simulator`.
         episode: The simulator's episode object (``episode_id``, and optionally
-            ``difficulty`` and ``geodesic_distance_m`` attributes are read).
-        agent: The agent (reset here).
+            ``difficulty``, ``geodesic_distance_m``, ``start_xyz`` and
+            ``settings.max_steps`` attributes are read).
+        agent: Any :class:`~anyimagenav.types.Agent` (reset here); an
+            :class:`ExplainedAgent` also gets its failure labelled and its calls counted.
         success_distance_m: Success threshold, explicit (the paper: 1.0 m).
-        max_steps: Step limit of the loop; the agent's own budget when None.
+        max_steps: Step limit of the loop; the episode's task budget
+            (``episode.settings.max_steps``) when None.
         give_goal_intrinsics: Pass the goal camera's intrinsics to the agent
             (ImageNav goals share the agent's camera; False tests unknown intrinsics).
 
@@ -173,12 +266,13 @@ def run_episode(
         The episode's metrics, failure label and counts.
 
     Raises:
-        ConfigError: ``success_distance_m`` is not positive.
+        ConfigError: ``success_distance_m`` is not positive, or ``max_steps`` is None and
+            the episode has no ``settings.max_steps``.
     """
     if not (math.isfinite(success_distance_m) and success_distance_m > 0):
         raise ConfigError(f"success_distance_m must be finite and > 0, got {success_distance_m}")
     t0 = time.perf_counter()
-    limit = agent.config.max_steps if max_steps is None else int(max_steps)
+    limit = _step_limit(episode, max_steps)
     obs = sim.reset(episode)
     goal = sim.goal_image()
     agent.reset(goal.rgb, goal.intrinsics if give_goal_intrinsics else None)
@@ -209,7 +303,14 @@ def run_episode(
         except Exception:  # ground truth unavailable: SPL is then undefined (0)
             geodesic = math.nan
     spl = metrics.spl(ok, geodesic, path) if math.isfinite(geodesic) else 0.0
-    est = agent.estimate
+    est: EstimateView | None = None
+    failure = None if ok else UNEXPLAINED
+    calls = faults = 0
+    reason = "STOP"
+    if isinstance(agent, ExplainedAgent):
+        est = agent.estimate
+        failure = failure_label(agent, gt, success=ok, success_distance_m=success_distance_m)
+        calls, faults, reason = int(agent.geometry_calls), int(agent.faults), agent.stop_reason
     est_err = est_head = None
     if est is not None:
         est_err = metrics.position_error_m(est.world_from_cam[:2, 3], gt[:2, 3])
@@ -226,19 +327,30 @@ def run_episode(
         steps=steps,
         path_length_m=path,
         geodesic_distance_m=geodesic,
-        geometry_calls=agent.geometry_calls,
-        faults=agent.faults,
-        failure=failure_label(agent, gt, success=ok, success_distance_m=success_distance_m),
-        stop_reason=agent.stop_reason if stopped else "simulator step limit",
+        geometry_calls=calls,
+        faults=faults,
+        failure=failure,
+        stop_reason=reason if stopped else "simulator step limit",
         success_distance_m=success_distance_m,
         estimate_error_m=est_err,
         estimate_heading_error_deg=est_head,
         wall_time_s=time.perf_counter() - t0,
-        extras={
-            "states": [r.state.value for r in agent.trace[-1:]],
-            "approached": any(NavState.APPROACH in r.states for r in agent.trace),
-        },
     )
+
+
+def _step_limit(episode: Any, max_steps: int | None) -> int:
+    if max_steps is not None:
+        limit = int(max_steps)
+    else:
+        budget = getattr(getattr(episode, "settings", None), "max_steps", None)
+        if not isinstance(budget, int):
+            raise ConfigError(
+                "max_steps: the episode carries no settings.max_steps; pass max_steps="
+            )
+        limit = budget
+    if limit < 1:
+        raise ConfigError(f"max_steps must be >= 1, got {limit}")
+    return limit
 
 
 def _start_xy(episode: Any, fallback_pose: np.ndarray) -> np.ndarray:

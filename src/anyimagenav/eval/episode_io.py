@@ -16,53 +16,14 @@ Each record is a JSON-able dict with ``episode_id`` and, where known, ``task``,
 
 from __future__ import annotations
 
-import gzip
-import json
 import os
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from anyimagenav.errors import AnyImageNavError, ConfigError
+from anyimagenav.eval.episode_set import EpisodeSet, read_json_file
+from anyimagenav.eval.sim_episodes import load_anyimagenav_set, load_habitat_set
 
-__all__ = ["EpisodeSet", "load_episode_file", "read_json_file"]
-
-
-@dataclass(frozen=True, slots=True)
-class EpisodeSet:
-    """Episode records and the task settings they were made for."""
-
-    records: list[dict[str, Any]]
-    """One JSON-able dict per episode, in file order."""
-    settings: dict[str, Any] = field(default_factory=dict)
-    """Task settings (sensor, action space, step sizes, success distance, step budget)."""
-    source_format: str = "records"
-    """``"anyimagenav"``, ``"habitat"`` or ``"records"``."""
-
-
-def read_json_file(path: str | os.PathLike[str], *, what: str = "episode file") -> Any:
-    """Read a ``.json`` or gzip-compressed ``.json.gz`` file.
-
-    Raises:
-        ConfigError: Missing file, unreadable gzip, or malformed JSON (the message
-            names the file and the line).
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"{what} {str(p)!r} does not exist")
-    raw = p.read_bytes()
-    try:
-        if raw[:2] == b"\x1f\x8b":
-            raw = gzip.decompress(raw)
-        text = raw.decode("utf-8")
-    except (OSError, EOFError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{what} {str(p)!r} is not readable gzip/UTF-8 JSON ({exc})") from exc
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ConfigError(
-            f"malformed {what} {str(p)!r}: {exc.msg} at line {exc.lineno} column {exc.colno}"
-        ) from exc
+__all__ = ["load_episode_file"]
 
 
 def _is_anyimagenav(data: Any) -> bool:
@@ -94,8 +55,6 @@ def load_episode_file(
     """
     data = read_json_file(path)
     if _is_anyimagenav(data) or _is_habitat(data):
-        from anyimagenav.eval.sim_episodes import load_anyimagenav_set, load_habitat_set
-
         try:
             if _is_anyimagenav(data):
                 return load_anyimagenav_set(path)

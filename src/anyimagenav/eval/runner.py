@@ -40,8 +40,9 @@ __all__ = [
 EpisodeRunner = Callable[[Mapping[str, Any], Mapping[str, Any], int], Mapping[str, Any]]
 """``runner(episode, config, seed) -> result fields``."""
 
-DEFAULT_RUNNER = "anyimagenav.eval.agent_runner:AgentEpisodeRunner"
-"""The reference agent in the built-in simulator."""
+DEFAULT_RUNNER = "anyimagenav.apps.agent_runner:AgentEpisodeRunner"
+"""The reference agent in the built-in simulator (a composition above ``eval``: named by
+its dotted path, imported only by the worker that runs it, never by this package)."""
 
 WORKER_ENV: dict[str, str] = {
     # One BLAS/OpenMP thread per worker: N workers on N cores, no oversubscription

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from anyimagenav.errors import ConfigError
-from anyimagenav.eval.episode_io import EpisodeSet, read_json_file
+from anyimagenav.eval.episode_set import EpisodeSet, read_json_file
 
 __all__ = [
     "DEFAULT_SETTINGS",

@@ -45,8 +45,7 @@ def agent_bev_layers(
     explored = np.asarray(occ.explored, dtype=bool)
     obstacles = np.asarray(occ.obstacles, dtype=bool)
     relevance = None
-    explorer = getattr(agent, "explorer", None) or getattr(agent, "_explorer", None)
-    rel_map = getattr(explorer, "relevance", None)
+    rel_map = getattr(agent, "relevance", None)
     if rel_map is not None and getattr(rel_map, "has_grid", False):
         try:
             relevance = np.asarray(rel_map.values_on(spec), dtype=np.float64)

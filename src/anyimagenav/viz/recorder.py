@@ -3,7 +3,7 @@
 :class:`RecordingSimulator` wraps any :class:`~anyimagenav.sim.base.Simulator`
 and calls ``on_step(observation, action)`` with the observation the agent acted
 on and the action it chose, just before the action is applied, so videos and
-rerun logs can be made around :func:`anyimagenav.agent.run_episode` without
+rerun logs can be made around :func:`anyimagenav.eval.episode.run_episode` without
 changing it. The ground-truth accessors pass straight through.
 """
 
