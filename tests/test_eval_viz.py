@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 
 from anyimagenav.errors import ConfigError, MissingDependencyError, ShapeError
+from anyimagenav.eval.report import error_distributions
 from anyimagenav.mapping.grid import GridSpec
 from anyimagenav.types import CameraIntrinsics, Observation
 from anyimagenav.viz.bev import BevLayers, render_bev
 from anyimagenav.viz.canvas import save_png
-from anyimagenav.viz.plots import PALETTE, cdf_plot
+from anyimagenav.viz.plots import PALETTE, cdf_plot, error_cdf_image
 from anyimagenav.viz.video import VideoSink
 
 
@@ -30,6 +31,34 @@ def test_cdf_plot_draws_each_series() -> None:
         cdf_plot({}, title="t", xlabel="m", size=(50, 50))
     with pytest.raises(ConfigError, match="x_max"):
         cdf_plot({"a": [1.0]}, title="t", xlabel="m", x_max=-1.0)
+
+
+def _rec(eid: str, diff: str, pos: float | None, head: float, ok: bool = True) -> dict[str, Any]:
+    metrics = {"eps_pos_m": pos, "eps_head_deg": head}
+    return {"episode_id": eid, "difficulty": diff, "status": "ok" if ok else "error",
+            "metrics": metrics if ok else {}}  # fmt: skip
+
+
+def test_the_report_returns_error_data_and_viz_draws_it() -> None:
+    recs = [
+        _rec("a", "hard", 0.5, 3.0),
+        _rec("b", "easy", 0.1, 1.0),
+        _rec("c", "easy", None, 2.0),  # no position error recorded: left out of that panel
+        _rec("d", "medium", 9.0, 9.0, ok=False),  # an error episode: left out
+    ]
+    one = error_distributions({"run": recs})
+    assert one == {
+        "eps_pos_m": {"all": [0.5, 0.1], "easy": [0.1], "medium": [], "hard": [0.5]},
+        "eps_head_deg": {"all": [3.0, 1.0, 2.0], "easy": [1.0, 2.0], "medium": [], "hard": [3.0]},
+    }
+    two = error_distributions({"r1": recs[:1], "r2": recs[1:2]})
+    assert two == {"eps_pos_m": {"r1": [0.5], "r2": [0.1]},
+                   "eps_head_deg": {"r1": [3.0], "r2": [1.0]}}  # fmt: skip
+    img = error_cdf_image(one)
+    assert img.shape == (360, 960, 3) and img.dtype == np.uint8
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 10  # axes, text and lines drawn
+    with pytest.raises(ConfigError, match="eps_head_deg"):
+        error_cdf_image({"eps_pos_m": one["eps_pos_m"]})
 
 
 def test_bev_north_is_up_and_east_is_right() -> None:

@@ -243,11 +243,12 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from anyimagenav.eval.harness import write_json_atomic
     from anyimagenav.eval.report import (
         build_report,
-        error_distribution_image,
+        error_distributions,
         load_runs,
         report_markdown,
     )
     from anyimagenav.viz.canvas import save_png
+    from anyimagenav.viz.plots import error_cdf_image
 
     runs = load_runs(args.results)
     report = build_report(runs)
@@ -257,7 +258,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.md").write_text(md + "\n", encoding="utf-8")
         write_json_atomic(out / "report.json", report)
-        save_png(out / "errors.png", error_distribution_image(runs))
+        save_png(out / "errors.png", error_cdf_image(error_distributions(runs)))
     print(md)
     if out is not None:
         print(f"Wrote {out / 'report.md'}, {out / 'report.json'} and {out / 'errors.png'}.")

@@ -8,8 +8,9 @@
   episodes), from the failure label each episode carries (labelled against ground
   truth by the episode runner),
 
-as JSON (:func:`build_report`), Markdown (:func:`report_markdown`) and a picture
-of the error distributions (:func:`error_distribution_image`).
+as JSON (:func:`build_report`), Markdown (:func:`report_markdown`) and the error
+distributions behind the CDF picture (:func:`error_distributions`). Everything here
+is data: the CLI draws the picture (:func:`anyimagenav.viz.plots.error_cdf_image`).
 """
 
 from __future__ import annotations
@@ -19,9 +20,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
-
 from anyimagenav.errors import ConfigError
 from anyimagenav.eval.records import FAILURE_LABELS, STATUS_OK, latest_by_id, read_results
 from anyimagenav.eval.summary import summarize
@@ -29,7 +27,7 @@ from anyimagenav.eval.summary import summarize
 __all__ = [
     "FAILURE_TITLES",
     "build_report",
-    "error_distribution_image",
+    "error_distributions",
     "load_runs",
     "report_markdown",
 ]
@@ -167,21 +165,18 @@ def report_markdown(report: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def error_distribution_image(
+def error_distributions(
     runs: Mapping[str, Sequence[Mapping[str, Any]]],
-    *,
-    pos_max_m: float = 2.0,
-    head_max_deg: float = 30.0,
-) -> NDArray[np.uint8]:
-    """Two CDF panels, final position error (m) and heading error (deg).
+) -> dict[str, dict[str, list[float]]]:
+    """The final errors of the finished episodes, per series, for the CDF picture.
 
-    With one run, one line per difficulty plus ``all``; with several runs, one line
-    per run. Errors beyond the axis end count in the CDF but are drawn at the edge.
+    With one run the series are ``all`` and one per difficulty (easy, medium, hard
+    first); with several runs, one series per run.
 
     Returns:
-        ``(360, 960, 3)`` uint8 RGB image.
+        ``{"eps_pos_m": {series: [metres, ...]}, "eps_head_deg": {series: [degrees, ...]}}``,
+        in file order within each series.
     """
-    from anyimagenav.viz.plots import cdf_plot
 
     def values(recs: Sequence[Mapping[str, Any]], key: str) -> list[float]:
         return [
@@ -199,17 +194,7 @@ def error_distribution_image(
             series[d] = [r for r in recs if r.get("difficulty") == d]
     else:
         series = dict(runs)
-    pos = cdf_plot(
-        {k: values(v, "eps_pos_m") for k, v in series.items()},
-        title="final position error eps_pos (CDF)",
-        xlabel="metres",
-        x_max=pos_max_m,
-    )
-    head = cdf_plot(
-        {k: values(v, "eps_head_deg") for k, v in series.items()},
-        title="final heading error eps_head (CDF)",
-        xlabel="degrees",
-        x_max=head_max_deg,
-    )
-    gap = np.full((pos.shape[0], 4, 3), 255, dtype=np.uint8)
-    return np.ascontiguousarray(np.concatenate([pos, gap, head], axis=1)[:, :960])
+    return {
+        key: {name: values(recs, key) for name, recs in series.items()}
+        for key in ("eps_pos_m", "eps_head_deg")
+    }

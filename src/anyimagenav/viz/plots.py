@@ -10,7 +10,7 @@ from numpy.typing import NDArray
 from anyimagenav.errors import ConfigError
 from anyimagenav.viz.canvas import cv2_module, put_text
 
-__all__ = ["PALETTE", "cdf_plot"]
+__all__ = ["PALETTE", "cdf_plot", "error_cdf_image"]
 
 PALETTE: tuple[tuple[int, int, int], ...] = (
     (31, 119, 180),
@@ -111,3 +111,42 @@ def cdf_plot(
         cv2.line(img, (x1 - 150, ly - 4), (x1 - 132, ly - 4), color, 2)
         put_text(img, label, (x1 - 128, ly), scale=0.4)
     return img
+
+
+def error_cdf_image(
+    distributions: Mapping[str, Mapping[str, Sequence[float]]],
+    *,
+    pos_max_m: float = 2.0,
+    head_max_deg: float = 30.0,
+) -> NDArray[np.uint8]:
+    """Two CDF panels side by side: final position error (m) and heading error (deg).
+
+    Args:
+        distributions: ``{"eps_pos_m": {series: values}, "eps_head_deg": {series: values}}``,
+            as :func:`anyimagenav.eval.report.error_distributions` returns.
+        pos_max_m: End of the position axis (larger errors count, drawn at the edge).
+        head_max_deg: End of the heading axis.
+
+    Returns:
+        ``(360, 960, 3)`` uint8 RGB image.
+
+    Raises:
+        ConfigError: A panel's key is missing.
+    """
+    missing = [k for k in ("eps_pos_m", "eps_head_deg") if k not in distributions]
+    if missing:
+        raise ConfigError(f"distributions: missing {missing} (keys eps_pos_m, eps_head_deg)")
+    pos = cdf_plot(
+        distributions["eps_pos_m"],
+        title="final position error eps_pos (CDF)",
+        xlabel="metres",
+        x_max=pos_max_m,
+    )
+    head = cdf_plot(
+        distributions["eps_head_deg"],
+        title="final heading error eps_head (CDF)",
+        xlabel="degrees",
+        x_max=head_max_deg,
+    )
+    gap = np.full((pos.shape[0], 4, 3), 255, dtype=np.uint8)
+    return np.ascontiguousarray(np.concatenate([pos, gap, head], axis=1)[:, :960])
