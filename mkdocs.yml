@@ -19,6 +19,7 @@ nav:
   - Home: index.md
   - Quickstart: quickstart.md
   - Conventions: conventions.md
+  - Architecture: architecture.md
   - Components:
       - Occupancy and frontiers: components/occupancy_and_frontiers.md
       - Relevance map (Eq. 1-4): components/relevance_map.md

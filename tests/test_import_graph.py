@@ -15,6 +15,7 @@ Three rules, the same as ``docs/architecture.md``:
 from __future__ import annotations
 
 import ast
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,7 @@ from pathlib import Path
 import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src"
+ARCHITECTURE_PAGE = SRC.parent / "docs" / "architecture.md"
 ROOT = "anyimagenav"
 
 Graph = Mapping[str, frozenset[str]]
@@ -289,6 +291,14 @@ def test_importing_the_agent_loads_no_eval_sim_viz_apps_or_cli() -> None:
     bad = sorted(m for m in loaded if m.startswith(tuple(p + "." for p in AGENT_NEVER_LOADS)))
     bad += sorted(m for m in loaded if m in AGENT_NEVER_LOADS)
     assert not bad, f"import anyimagenav.agent loads {bad}"
+
+
+def test_the_architecture_page_shows_the_same_table() -> None:
+    rows = re.findall(
+        r"^\| (\d+) \| (\w+) \| ((?:`[\w.]+`(?:, )?)+) \|", ARCHITECTURE_PAGE.read_text(), re.M
+    )
+    page = {(int(rank), name, tuple(re.findall(r"`([\w.]+)`", mods))) for rank, name, mods in rows}
+    assert page == {(layer.rank, layer.name, layer.modules) for layer in LAYERS}
 
 
 # --- the checks can fail ----------------------------------------------------------------
