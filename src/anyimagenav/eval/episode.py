@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     from anyimagenav.sim.base import Simulator
 
 __all__ = [
+    "UNEXPLAINED",
     "EpisodeResult",
     "EstimateView",
     "ExplainedAgent",
@@ -39,7 +40,7 @@ __all__ = [
     "run_episode",
 ]
 
-UNEXPLAINED = "other"
+UNEXPLAINED: str = "other"
 """The failure label of an agent that does not explain itself (see :class:`ExplainedAgent`)."""
 
 
