@@ -15,7 +15,10 @@ Three rules, the same as ``docs/architecture.md``:
 from __future__ import annotations
 
 import ast
+import json
 import re
+import subprocess
+import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -246,6 +249,10 @@ def loaded_by(graph: Graph, start: str) -> set[str]:
     return seen
 
 
+def _within(module: str, packages: Iterable[str]) -> bool:
+    return any(module == p or module.startswith(p + ".") for p in packages)
+
+
 def _allowed(cycle: frozenset[str]) -> bool:
     return any(cycle <= known for known in KNOWN_SIM_CYCLES.values())
 
@@ -288,9 +295,22 @@ def test_importing_the_agent_loads_no_eval_sim_viz_apps_or_cli() -> None:
     module_level = build_graph(module_level_only=True)
     loaded = loaded_by(module_level, f"{ROOT}.agent")
     assert f"{ROOT}.agent.agent" in loaded and f"{ROOT}.planning.safe_fmm" in loaded
-    bad = sorted(m for m in loaded if m.startswith(tuple(p + "." for p in AGENT_NEVER_LOADS)))
-    bad += sorted(m for m in loaded if m in AGENT_NEVER_LOADS)
+    bad = sorted(m for m in loaded if _within(m, AGENT_NEVER_LOADS))
     assert not bad, f"import anyimagenav.agent loads {bad}"
+
+
+def test_importing_the_agent_in_a_fresh_interpreter_agrees() -> None:
+    # The same rule, run for real (it also sees importlib and __import__, which ast cannot).
+    code = (
+        "import json, sys; import anyimagenav.agent; "
+        "print(json.dumps(sorted(m for m in sys.modules if m.startswith('anyimagenav'))))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
+    loaded = json.loads(out.stdout)
+    assert f"{ROOT}.agent.agent" in loaded
+    assert [m for m in loaded if _within(m, AGENT_NEVER_LOADS)] == []
 
 
 def test_the_architecture_page_shows_the_same_table() -> None:
