@@ -15,7 +15,8 @@ def test_bench_dir_in_a_wheel_install_names_the_checkout(
 ) -> None:
     site = tmp_path / "venv" / "lib" / "python3.11" / "site-packages" / "anyimagenav"
     site.mkdir(parents=True)
-    monkeypatch.setattr(cli, "__file__", str(site / "cli.py"))
+    (site / "cli").mkdir()
+    monkeypatch.setattr(cli, "__file__", str(site / "cli" / "__init__.py"))
     work = tmp_path / "work"
     work.mkdir()
     monkeypatch.chdir(work)
