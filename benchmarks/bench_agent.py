@@ -59,8 +59,7 @@ def run_scene(
     """All episodes of one scene (one worker builds its scene and simulator once)."""
     scene_seed, per_scene, difficulties, mode, max_steps, episode_seed, gate_q, always = args
     from anyimagenav.agent import AnyImageNavAgent, run_episode
-    from anyimagenav.sim import MeshSimulator, ProceduralScene, SimConfig
-    from anyimagenav.sim.episodes import generate_episodes
+    from anyimagenav.sim import MeshSimulator, ProceduralScene, SimConfig, generate_episodes
 
     scene = ProceduralScene(seed=scene_seed)
     sim_cfg = SimConfig()

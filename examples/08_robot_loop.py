@@ -43,8 +43,13 @@ class SimulatedRobot:
     """
 
     def __init__(self, scene_seed: int, width: int, height: int, hfov_deg: float) -> None:
-        from anyimagenav.sim import MeshSimulator, ProceduralScene, SensorConfig, SimConfig
-        from anyimagenav.sim.episodes import generate_episodes
+        from anyimagenav.sim import (
+            MeshSimulator,
+            ProceduralScene,
+            SensorConfig,
+            SimConfig,
+            generate_episodes,
+        )
 
         cfg = SimConfig(sensor=SensorConfig(width=width, height=height, hfov_deg=hfov_deg))
         scene = ProceduralScene(seed=scene_seed)

@@ -152,7 +152,7 @@ GIBSON = (
 
 @pytest.mark.skipif(not GIBSON.is_file(), reason="the Gibson ImageNav split is not on this machine")
 def test_habitat_episode_file_with_scene_dir(tmp_path: Path) -> None:
-    pytest.importorskip("anyimagenav.sim.episodes")
+    pytest.importorskip("anyimagenav.sim.episode")
     eset = load_episode_file(GIBSON, scene_dir=tmp_path)
     assert eset.source_format == "habitat"
     assert eset.settings["task"] == "imagenav" and eset.settings["success_distance_m"] == 1.0
@@ -184,7 +184,7 @@ def test_resolve_scene_path_drops_leading_folders(tmp_path: Path) -> None:
 def test_eval_of_a_habitat_file_without_meshes_is_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    pytest.importorskip("anyimagenav.sim.episodes")
+    pytest.importorskip("anyimagenav.sim.episode")
     from anyimagenav.cli import main
 
     (tmp_path / "scenes" / "gibson").mkdir(parents=True)

@@ -118,7 +118,7 @@ class AgentEpisodeRunner:
             require("rerun", extra="viz", purpose="rerun logging (--rerun)")
 
     def _scene(self, ref: Mapping[str, Any]) -> Any:
-        from anyimagenav.sim.scenes import scene_from_ref
+        from anyimagenav.sim import scene_from_ref
 
         key = json.dumps(dict(ref), sort_keys=True)
         if key in self._scenes:

@@ -1,7 +1,7 @@
 """Episode sets for the built-in simulator: generate, save with task settings, load.
 
 An episode set written by ``anyimagenav episodes`` is the simulator's versioned
-episode file (:func:`anyimagenav.sim.episodes.save_episodes`) with one more
+episode file (:func:`anyimagenav.sim.save_episodes`) with one more
 top-level key, ``"settings"``, pinning everything a run needs::
 
     {"task": "imagenav", "action_space": "discrete",
@@ -52,7 +52,7 @@ DEFAULT_SETTINGS: dict[str, Any] = {
 
 
 def _episodes_module() -> Any:
-    from anyimagenav.sim import episodes
+    import anyimagenav.sim as episodes
 
     return episodes
 
@@ -246,8 +246,14 @@ def generate_episode_set(
     Raises:
         ConfigError: Bad settings; DegenerateInputError: a scene cannot host the episodes.
     """
-    from anyimagenav.sim import ProceduralScene, SensorConfig, SimConfig
-    from anyimagenav.sim.episodes import TaskSettings, generate_episodes, save_episodes
+    from anyimagenav.sim import (
+        ProceduralScene,
+        SensorConfig,
+        SimConfig,
+        TaskSettings,
+        generate_episodes,
+        save_episodes,
+    )
 
     if action_space not in ("discrete", "continuous"):
         raise ConfigError(f"action_space must be discrete or continuous, got {action_space!r}")
@@ -263,7 +269,7 @@ def generate_episode_set(
     sim_cfg = SimConfig(sensor=SensorConfig(**sensor_kw))
     scene_objs: list[Any]
     if scenes:
-        from anyimagenav.sim.scenes import scene_from_ref
+        from anyimagenav.sim import scene_from_ref
 
         scene_objs = [scene_from_ref({"kind": "file", "path": str(s)}) for s in scenes]
     else:

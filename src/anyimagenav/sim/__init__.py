@@ -29,32 +29,31 @@ from anyimagenav.sim.base import (
     Simulator,
     camera_world_from_cam,
 )
-from anyimagenav.sim.episodes import (
+from anyimagenav.sim.episode import (
     DIFFICULTY_RANGES_M,
-    EPISODE_SCHEMA,
     Episode,
     ImageNavEpisode,
     InstanceImageNavEpisode,
     TaskSettings,
     difficulty_of,
-    generate_episodes,
-    habitat_imagenav_goal_yaw,
+)
+from anyimagenav.sim.episode_file import (
+    EPISODE_SCHEMA,
+    episode_from_dict,
+    episode_to_dict,
     load_episodes,
-    read_habitat_episodes,
     save_episodes,
 )
-from anyimagenav.sim.mesh_sim import MeshSimulator, RaycastRenderer, move_body
+from anyimagenav.sim.episode_gen import generate_episodes
+from anyimagenav.sim.glb_export import export_glb
+from anyimagenav.sim.habitat_episodes import habitat_imagenav_goal_yaw, read_habitat_episodes
+from anyimagenav.sim.mesh_builder import MeshBuilder
+from anyimagenav.sim.mesh_sim import MeshSimulator, move_body
 from anyimagenav.sim.navigability import Navigability, detect_floor_z, navigability_for
-from anyimagenav.sim.scene_io import SUPPORTED_SUFFIXES, export_glb, load_scene
-from anyimagenav.sim.scenes import (
-    MeshBuilder,
-    ProceduralScene,
-    ProceduralSceneConfig,
-    Scene,
-    SceneObject,
-    SceneRef,
-    scene_from_ref,
-)
+from anyimagenav.sim.procedural import ProceduralScene, ProceduralSceneConfig
+from anyimagenav.sim.raycast import RaycastRenderer
+from anyimagenav.sim.scene import Scene, SceneObject, SceneRef
+from anyimagenav.sim.scene_io import SUPPORTED_SUFFIXES, load_scene, scene_from_ref
 from anyimagenav.sim.threads import blas_threads, limited_blas_threads, set_blas_threads
 
 __all__ = [
@@ -86,6 +85,8 @@ __all__ = [
     "camera_world_from_cam",
     "detect_floor_z",
     "difficulty_of",
+    "episode_from_dict",
+    "episode_to_dict",
     "export_glb",
     "generate_episodes",
     "habitat_imagenav_goal_yaw",

@@ -27,7 +27,7 @@ from anyimagenav.errors import ConfigError, ShapeError
 from anyimagenav.types import CameraIntrinsics, Observation
 
 if TYPE_CHECKING:
-    from anyimagenav.sim.episodes import Episode
+    from anyimagenav.sim.episode import Episode
 
 __all__ = [
     "AgentBodyConfig",

@@ -25,7 +25,7 @@ from anyimagenav.actions import DiscreteAction
 from anyimagenav.errors import AnyImageNavError
 from anyimagenav.geometry.transforms import camera_yaw_pitch, wrap_angle
 from anyimagenav.sim.base import GoalImage, Simulator
-from anyimagenav.sim.episodes import ImageNavEpisode
+from anyimagenav.sim.episode import ImageNavEpisode
 from anyimagenav.testing import ConformanceError
 from anyimagenav.types import Observation
 

@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from anyimagenav.sim.scenes import MeshBuilder, Scene
+from anyimagenav.sim.mesh_builder import MeshBuilder
+from anyimagenav.sim.scene import Scene
 
 __all__ = ["box_room", "quadrant_texture", "two_rooms"]
 

@@ -30,7 +30,7 @@ from anyimagenav._optional import require
 from anyimagenav.actions import DiscreteAction, MoveBy
 from anyimagenav.errors import ConfigError
 from anyimagenav.sim.base import Simulator
-from anyimagenav.sim.episodes import ImageNavEpisode
+from anyimagenav.sim.episode import ImageNavEpisode
 
 __all__ = ["make_gym_env"]
 

@@ -38,7 +38,7 @@ from anyimagenav.sim.base import GoalImage, SimConfig, check_action
 from anyimagenav.types import CameraIntrinsics, Observation
 
 if TYPE_CHECKING:
-    from anyimagenav.sim.episodes import Episode
+    from anyimagenav.sim.episode import Episode
 
 __all__ = [
     "HabitatSimulator",

@@ -30,7 +30,7 @@ from anyimagenav._validate import as_array
 from anyimagenav.errors import DegenerateInputError
 from anyimagenav.mapping.grid import GridSpec
 from anyimagenav.sim.base import AgentBodyConfig
-from anyimagenav.sim.scenes import Scene
+from anyimagenav.sim.scene import Scene
 
 __all__ = [
     "Navigability",

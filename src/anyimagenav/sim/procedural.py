@@ -1,367 +1,31 @@
-"""Scenes: a textured triangle mesh with objects, and the procedural apartment generator.
-
-A :class:`Scene` is a triangle soup in our Z-up world (metres) with, per
-triangle, a texture index and per-corner texture coordinates (glTF
-convention, see :mod:`anyimagenav.sim.textures`) or a flat colour, optional
-per-vertex colours (PLY scans), and the object instance each triangle belongs
-to (for Instance ImageNav goals).
+"""The procedural apartment generator.
 
 :class:`ProceduralScene` builds multi-room apartments: a convex outline with
 chamfered (angled) corners, split by walls at arbitrary angles (binary space
 partition) with a doorway in every interior wall, furniture (tables on legs,
-cabinets, sofas, beds, shelves, a wall shelf above the body), and posters
-textured with real photographs from ``skimage.data``.
+cabinets, sofas, beds, shelves, a wall shelf above the body; see
+:mod:`anyimagenav.sim.furnishing`), and posters textured with real
+photographs from ``skimage.data``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from anyimagenav._validate import as_array
-from anyimagenav.errors import ConfigError, DegenerateInputError, ShapeError
+from anyimagenav.errors import ConfigError, DegenerateInputError
 from anyimagenav.sim import textures as tx
+from anyimagenav.sim.base import AgentBodyConfig
+from anyimagenav.sim.furnishing import furnish_room, inside_convex, place_poster
+from anyimagenav.sim.mesh_builder import MeshBuilder
+from anyimagenav.sim.navigability import navigability_for
+from anyimagenav.sim.scene import Scene, SceneRef
 
-__all__ = [
-    "MeshBuilder",
-    "ProceduralScene",
-    "ProceduralSceneConfig",
-    "Scene",
-    "SceneObject",
-    "SceneRef",
-    "scene_from_ref",
-]
-
-
-@dataclass(frozen=True, slots=True)
-class SceneRef:
-    """How to rebuild a scene: a procedural seed and parameters, or a mesh file."""
-
-    kind: str
-    """``"procedural"``, ``"file"`` or ``"memory"`` (built in code; cannot be rebuilt)."""
-    seed: int | None = None
-    """Procedural seed (``kind == "procedural"``)."""
-    params: dict[str, Any] = field(default_factory=dict)
-    """Procedural parameters (non-default :class:`ProceduralSceneConfig` fields)."""
-    path: str | None = None
-    """Mesh file path (``kind == "file"``)."""
-
-    def __post_init__(self) -> None:
-        if self.kind not in ("procedural", "file", "memory"):
-            raise ConfigError(
-                f"SceneRef.kind must be procedural, file or memory, got {self.kind!r}"
-            )
-        if self.kind == "procedural" and self.seed is None:
-            raise ConfigError("SceneRef: a procedural scene needs a seed")
-        if self.kind == "file" and not self.path:
-            raise ConfigError("SceneRef: a file scene needs a path")
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary."""
-        out: dict[str, Any] = {"kind": self.kind}
-        if self.seed is not None:
-            out["seed"] = int(self.seed)
-        if self.params:
-            out["params"] = dict(self.params)
-        if self.path is not None:
-            out["path"] = self.path
-        return out
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> SceneRef:
-        """Inverse of :meth:`to_dict`."""
-        if not isinstance(data, dict) or "kind" not in data:
-            raise ConfigError(f"scene reference must be a dict with 'kind', got {data!r}")
-        return cls(
-            kind=str(data["kind"]),
-            seed=None if data.get("seed") is None else int(data["seed"]),
-            params=dict(data.get("params") or {}),
-            path=data.get("path"),
-        )
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class SceneObject:
-    """One object instance (Instance ImageNav goal candidate)."""
-
-    object_id: str
-    """Unique id within the scene."""
-    category: str
-    """Category name (``"table"``, ``"poster"``, ...)."""
-    center_xyz: tuple[float, float, float]
-    """Centre of its bounding box (world metres)."""
-    size_xyz: tuple[float, float, float]
-    """Box size along its own axes (length, depth, height)."""
-    yaw_rad: float
-    """Heading of the box's length axis, CCW from +X."""
-    front_xy: tuple[float, float] | None = None
-    """Unit direction the object faces (posters and furniture against a wall); None = any."""
-    source: str = ""
-    """Where its look comes from (a poster's photograph name)."""
-
-
-@dataclass(eq=False)
-class Scene:
-    """A textured triangle mesh in our Z-up world.
-
-    The arrays are validated at construction. Scenes are treated as immutable;
-    simulators and navigability grids cache derived data on ``cache``.
-    """
-
-    vertices: NDArray[np.float32]
-    """(V, 3) float32 vertex positions in metres."""
-    triangles: NDArray[np.int32]
-    """(T, 3) int32 vertex indices."""
-    tri_uv: NDArray[np.float32]
-    """(T, 3, 2) float32 texture coordinates of each corner (repeat wrapping)."""
-    tri_texture: NDArray[np.int32]
-    """(T,) int32 index into ``textures``; -1 uses ``tri_color`` (or vertex colours)."""
-    textures: tuple[NDArray[np.uint8], ...]
-    """Square power-of-two (S, S, 3) uint8 textures."""
-    tri_color: NDArray[np.uint8]
-    """(T, 3) uint8 flat colour of untextured triangles."""
-    tri_object: NDArray[np.int32]
-    """(T,) int32 index into ``objects``; -1 for structure (walls, floor)."""
-    objects: tuple[SceneObject, ...] = ()
-    """Object instances."""
-    vertex_colors: NDArray[np.uint8] | None = None
-    """(V, 3) uint8 per-vertex colours, interpolated on untextured triangles when given."""
-    floor_z: float = 0.0
-    """Height of the main floor in metres."""
-    ref: SceneRef = field(default_factory=lambda: SceneRef("memory"))
-    """How to rebuild this scene (episodes store it)."""
-    name: str = "scene"
-    """Human-readable name."""
-    info: dict[str, Any] = field(default_factory=dict)
-    """Notes about how the scene was made (e.g. which photos it uses)."""
-    cache: dict[Any, Any] = field(default_factory=dict, repr=False)
-    """Derived data (navigability grids, atlases) keyed by their parameters."""
-
-    def __post_init__(self) -> None:
-        v = np.ascontiguousarray(as_array("vertices", self.vertices, (None, 3)), dtype=np.float32)
-        t = np.asarray(self.triangles)
-        if t.ndim != 2 or t.shape[1] != 3 or not np.issubdtype(t.dtype, np.integer):
-            raise ShapeError("triangles", "(T, 3) integers", getattr(t, "shape", t))
-        if t.shape[0] == 0:
-            raise DegenerateInputError("triangles: the scene has no triangles")
-        if t.min() < 0 or t.max() >= v.shape[0]:
-            raise ShapeError("triangles", f"indices in [0, {v.shape[0]})", (t.min(), t.max()))
-        n = t.shape[0]
-        uv = np.ascontiguousarray(self.tri_uv, dtype=np.float32)
-        if uv.shape != (n, 3, 2):
-            raise ShapeError("tri_uv", f"({n}, 3, 2)", uv.shape)
-        tex = np.ascontiguousarray(self.tri_texture, dtype=np.int32)
-        if tex.shape != (n,):
-            raise ShapeError("tri_texture", f"({n},)", tex.shape)
-        if tex.size and (tex.max() >= len(self.textures) or tex.min() < -1):
-            raise ShapeError("tri_texture", f"values in [-1, {len(self.textures)})", tex.max())
-        col = np.ascontiguousarray(self.tri_color, dtype=np.uint8)
-        if col.shape != (n, 3):
-            raise ShapeError("tri_color", f"({n}, 3)", col.shape)
-        obj = np.ascontiguousarray(self.tri_object, dtype=np.int32)
-        if obj.shape != (n,):
-            raise ShapeError("tri_object", f"({n},)", obj.shape)
-        if self.vertex_colors is not None:
-            vc = np.ascontiguousarray(self.vertex_colors, dtype=np.uint8)
-            if vc.shape != v.shape:
-                raise ShapeError("vertex_colors", f"{v.shape}", vc.shape)
-            self.vertex_colors = vc
-        if not math.isfinite(self.floor_z):
-            raise DegenerateInputError("floor_z must be finite")
-        self.vertices = v
-        self.triangles = np.ascontiguousarray(t, dtype=np.int32)
-        self.tri_uv, self.tri_texture, self.tri_color, self.tri_object = uv, tex, col, obj
-        self.textures = tuple(self.textures)
-
-    def __getstate__(self) -> dict[str, Any]:
-        # Cached grids and atlases hold open3d objects: rebuild them after unpickling
-        # (scenes travel to worker processes).
-        state = dict(self.__dict__)
-        state["cache"] = {}
-        return state
-
-    @property
-    def num_triangles(self) -> int:
-        """Number of triangles."""
-        return int(self.triangles.shape[0])
-
-    @property
-    def bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(min_xyz, max_xyz)`` of the vertices."""
-        return (
-            self.vertices.min(axis=0).astype(np.float64),
-            self.vertices.max(axis=0).astype(np.float64),
-        )
-
-    def object_by_id(self, object_id: str) -> SceneObject:
-        """Look an object up by id.
-
-        Raises:
-            ConfigError: No such object.
-        """
-        for obj in self.objects:
-            if obj.object_id == object_id:
-                return obj
-        raise ConfigError(f"object_id {object_id!r} is not in scene {self.name!r}")
-
-
-class MeshBuilder:
-    """Accumulates textured quads and boxes into a :class:`Scene`."""
-
-    def __init__(self) -> None:
-        self._verts: list[NDArray[np.float64]] = []
-        self._uvs: list[NDArray[np.float64]] = []
-        self._tex: list[int] = []
-        self._col: list[tuple[int, int, int]] = []
-        self._obj: list[int] = []
-        self.textures: list[NDArray[np.uint8]] = []
-        self.objects: list[SceneObject] = []
-
-    def add_texture(self, image: NDArray[np.uint8]) -> int:
-        """Register a square power-of-two (S, S, 3) uint8 texture; returns its index."""
-        self.textures.append(image)
-        return len(self.textures) - 1
-
-    def add_object(self, obj: SceneObject) -> int:
-        """Register an object; returns its index for ``obj=`` arguments."""
-        self.objects.append(obj)
-        return len(self.objects) - 1
-
-    def add_triangle(
-        self,
-        corners: ArrayLike,
-        uv: ArrayLike,
-        texture: int = -1,
-        color: Sequence[int] = (200, 200, 200),
-        obj: int = -1,
-    ) -> None:
-        """Add one triangle: (3, 3) corners, (3, 2) texture coordinates."""
-        self._verts.append(np.asarray(corners, dtype=np.float64).reshape(3, 3))
-        self._uvs.append(np.asarray(uv, dtype=np.float64).reshape(3, 2))
-        self._tex.append(int(texture))
-        self._col.append((int(color[0]), int(color[1]), int(color[2])))
-        self._obj.append(int(obj))
-
-    def add_quad(
-        self,
-        corners: ArrayLike,
-        texture: int = -1,
-        uv_size: tuple[float, float] = (1.0, 1.0),
-        uv_offset: tuple[float, float] = (0.0, 0.0),
-        color: Sequence[int] = (200, 200, 200),
-        obj: int = -1,
-    ) -> None:
-        """Add a planar quad given as (4, 3) corners top-left, top-right, bottom-right,
-        bottom-left (as seen from its front); the texture's top-left lands on corner 0
-        and spans ``uv_size`` repeats."""
-        c = np.asarray(corners, dtype=np.float64).reshape(4, 3)
-        u0, v0 = uv_offset
-        uw, vh = uv_size
-        uv = np.array([[u0, v0], [u0 + uw, v0], [u0 + uw, v0 + vh], [u0, v0 + vh]])
-        self.add_triangle(c[[0, 1, 2]], uv[[0, 1, 2]], texture, color, obj)
-        self.add_triangle(c[[0, 2, 3]], uv[[0, 2, 3]], texture, color, obj)
-
-    def add_wall_quad(
-        self,
-        a_xy: ArrayLike,
-        b_xy: ArrayLike,
-        z0: float,
-        z1: float,
-        texture: int,
-        tile_m: float,
-        color: Sequence[int] = (200, 200, 200),
-        obj: int = -1,
-    ) -> None:
-        """A vertical quad from ``a`` to ``b`` (seen from its front, ``a`` on the left),
-        with world-anchored texture repeats every ``tile_m`` metres."""
-        a = np.asarray(a_xy, dtype=np.float64)
-        b = np.asarray(b_xy, dtype=np.float64)
-        length = float(np.linalg.norm(b - a))
-        if length < 1e-6 or z1 <= z0:
-            return
-        corners = [[a[0], a[1], z1], [b[0], b[1], z1], [b[0], b[1], z0], [a[0], a[1], z0]]
-        self.add_quad(
-            corners, texture, (length / tile_m, (z1 - z0) / tile_m), (0.0, 0.0), color, obj
-        )
-
-    def add_polygon(
-        self,
-        polygon_xy: ArrayLike,
-        z: float,
-        texture: int,
-        tile_m: float,
-        color: Sequence[int] = (200, 200, 200),
-        obj: int = -1,
-    ) -> None:
-        """A horizontal convex polygon at height ``z`` (fan triangulation), texture
-        anchored to world x, y."""
-        poly = np.asarray(polygon_xy, dtype=np.float64)
-        for k in range(1, len(poly) - 1):
-            tri = poly[[0, k, k + 1]]
-            corners = np.column_stack([tri, np.full(3, z)])
-            uv = np.column_stack([tri[:, 0] / tile_m, -tri[:, 1] / tile_m])
-            self.add_triangle(corners, uv, texture, color, obj)
-
-    def add_box(
-        self,
-        center_xy: ArrayLike,
-        size_lw: tuple[float, float],
-        yaw_rad: float,
-        z0: float,
-        z1: float,
-        texture: int,
-        tile_m: float,
-        color: Sequence[int] = (200, 200, 200),
-        obj: int = -1,
-        side_textures: Sequence[int] | None = None,
-    ) -> None:
-        """An oriented box: footprint ``size_lw`` (length along ``yaw_rad``, width across)
-        from height ``z0`` to ``z1``. ``side_textures`` gives the four sides' textures
-        (front = -width side, right, back, left); top and bottom use ``texture``."""
-        c = np.asarray(center_xy, dtype=np.float64)
-        ax = np.array([math.cos(yaw_rad), math.sin(yaw_rad)])
-        ay = np.array([-ax[1], ax[0]])
-        hl, hw = size_lw[0] / 2.0, size_lw[1] / 2.0
-        # Footprint corners counter-clockwise.
-        p = [
-            c - ax * hl - ay * hw,
-            c + ax * hl - ay * hw,
-            c + ax * hl + ay * hw,
-            c - ax * hl + ay * hw,
-        ]
-        sides = list(side_textures) if side_textures is not None else [texture] * 4
-        for k in range(4):
-            a, b = p[k], p[(k + 1) % 4]
-            # Seen from outside a CCW footprint edge, a is on the left.
-            self.add_wall_quad(a, b, z0, z1, sides[k], tile_m, color, obj)
-        self.add_polygon(p, z1, texture, tile_m, color, obj)
-        self.add_polygon(p[::-1], z0, texture, tile_m, color, obj)
-
-    def build(self, **kwargs: Any) -> Scene:
-        """Finish: one :class:`Scene` (vertices unshared, three per triangle)."""
-        if not self._verts:
-            raise DegenerateInputError("MeshBuilder: no triangles were added")
-        verts = np.concatenate(self._verts, axis=0).astype(np.float32)
-        n = len(self._verts)
-        return Scene(
-            vertices=verts,
-            triangles=np.arange(3 * n, dtype=np.int32).reshape(n, 3),
-            tri_uv=np.stack(self._uvs).astype(np.float32),
-            tri_texture=np.asarray(self._tex, dtype=np.int32),
-            textures=tuple(self.textures),
-            tri_color=np.asarray(self._col, dtype=np.uint8),
-            tri_object=np.asarray(self._obj, dtype=np.int32),
-            objects=tuple(self.objects),
-            **kwargs,
-        )
-
-
-# ---------------------------------------------------------------- procedural apartments
+__all__ = ["ProceduralScene", "ProceduralSceneConfig"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -514,21 +178,6 @@ def _min_width(poly: NDArray[np.float64]) -> float:
     return best
 
 
-def _inside_convex(poly: NDArray[np.float64], pts: NDArray[np.float64], margin: float) -> bool:
-    """Whether all ``pts`` lie inside the CCW convex polygon by at least ``margin``."""
-    n = len(poly)
-    for k in range(n):
-        a, b = poly[k], poly[(k + 1) % n]
-        e = b - a
-        ln = float(np.linalg.norm(e))
-        if ln < 1e-9:
-            continue
-        inward = np.array([-e[1], e[0]]) / ln
-        if np.any((pts - a) @ inward < margin):
-            return False
-    return True
-
-
 @dataclass
 class _Wall:
     a: NDArray[np.float64]
@@ -592,9 +241,6 @@ class ProceduralScene(Scene):
 
 
 def _rooms_connected(scene: Scene) -> tuple[bool, str]:
-    from anyimagenav.sim.base import AgentBodyConfig
-    from anyimagenav.sim.navigability import navigability_for
-
     nav = navigability_for(scene, AgentBodyConfig())
     rooms = scene.info.get("rooms", [])
     comp = nav.largest_component()
@@ -711,7 +357,7 @@ def _generate(
 
     def room_at(p: NDArray[np.float64]) -> int:
         for k, r in enumerate(rooms):
-            if _inside_convex(r, p[None, :], 0.0):
+            if inside_convex(r, p[None, :], 0.0):
                 return k
         return -1
 
@@ -761,7 +407,18 @@ def _generate(
     queue = [names[int(k)] for k in rng.permutation(len(names))]
     used_photos = 0
     for room in rooms:
-        _furnish_room(mb, rng, cfg, room, doors, placed, furn_tex, wood_tex)
+        furnish_room(
+            mb,
+            rng,
+            room,
+            doors,
+            placed,
+            furn_tex,
+            wood_tex,
+            furniture_per_room=cfg.furniture_per_room,
+            wall_thickness_m=cfg.wall_thickness_m,
+            door_width_m=cfg.door_width_m,
+        )
         n_posters = int(rng.integers(cfg.posters_per_room[0], cfg.posters_per_room[1] + 1))
         for _ in range(n_posters):
             img, label = None, "procedural"
@@ -773,7 +430,17 @@ def _generate(
                 img = tx.procedural_photo(
                     cfg.photo_size, np.random.default_rng(rng.integers(0, 2**63))
                 )
-            if _place_poster(mb, rng, cfg, room, doors, placed, img, label):
+            if place_poster(
+                mb,
+                rng,
+                room,
+                doors,
+                placed,
+                img,
+                label,
+                wall_thickness_m=cfg.wall_thickness_m,
+                door_width_m=cfg.door_width_m,
+            ):
                 used_photos += label != "procedural"
             elif label != "procedural":
                 queue.insert(0, label)  # not placed: offer it to the next poster
@@ -804,206 +471,3 @@ def _end_in_door(wall: _Wall, p: NDArray[np.float64], half: float) -> bool:
     e = _unit(wall.b - wall.a)
     door = wall.a + e * wall.door_t
     return bool(np.linalg.norm(p - door) < half)
-
-
-def _edge_frames(
-    room: NDArray[np.float64],
-) -> list[tuple[NDArray[np.float64], NDArray[np.float64], float]]:
-    """(start, unit direction, length) of each CCW room edge; inward normal is left of it."""
-    out = []
-    for k in range(len(room)):
-        a, b = room[k], room[(k + 1) % len(room)]
-        ln = float(np.linalg.norm(b - a))
-        if ln > 1e-6:
-            out.append((a, (b - a) / ln, ln))
-    return out
-
-
-def _far_from_doors(
-    pts: NDArray[np.float64], doors: list[NDArray[np.float64]], dist: float
-) -> bool:
-    return all(float(np.min(np.linalg.norm(pts - d, axis=1))) >= dist for d in doors)
-
-
-def _free(
-    centre: NDArray[np.float64], radius: float, placed: list[tuple[NDArray[np.float64], float]]
-) -> bool:
-    return all(float(np.linalg.norm(centre - c)) >= radius + r for c, r in placed)
-
-
-_FURNITURE = (
-    # category, length range, depth range, height range
-    ("table", (0.9, 1.6), (0.6, 0.9), (0.7, 0.78)),
-    ("cabinet", (0.6, 1.4), (0.4, 0.6), (0.6, 1.9)),
-    ("sofa", (1.4, 2.0), (0.8, 0.95), (0.75, 0.9)),
-    ("bed", (1.9, 2.1), (1.0, 1.6), (0.45, 0.6)),
-    ("shelf", (0.8, 1.2), (0.3, 0.4), (1.6, 2.0)),
-    ("wall_shelf", (0.8, 1.4), (0.25, 0.35), (1.35, 1.45)),
-)
-
-
-def _furnish_room(
-    mb: MeshBuilder,
-    rng: np.random.Generator,
-    cfg: ProceduralSceneConfig,
-    room: NDArray[np.float64],
-    doors: list[NDArray[np.float64]],
-    placed: list[tuple[NDArray[np.float64], float]],
-    furn_tex: list[int],
-    wood_tex: int,
-) -> None:
-    n = int(rng.integers(cfg.furniture_per_room[0], cfg.furniture_per_room[1] + 1))
-    edges = _edge_frames(room)
-    t = cfg.wall_thickness_m
-    for _ in range(n):
-        for _try in range(30):
-            cat, lr, dr, hr = _FURNITURE[int(rng.integers(len(_FURNITURE)))]
-            length, dep, hgt = rng.uniform(*lr), rng.uniform(*dr), rng.uniform(*hr)
-            a, e, ln = edges[int(rng.integers(len(edges)))]
-            inward = np.array([-e[1], e[0]])
-            free_table = cat == "table" and rng.random() < 0.6
-            if free_table:
-                # A table in the open: anywhere inside the room, any heading.
-                lo, hi = room.min(axis=0), room.max(axis=0)
-                centre = rng.uniform(lo, hi)
-                yaw = float(rng.uniform(0, math.pi))
-            else:
-                if ln < length + 0.4:
-                    continue
-                s = rng.uniform(length / 2 + 0.2, ln - length / 2 - 0.2)
-                centre = a + e * s + inward * (t / 2 + dep / 2 + 0.03)
-                yaw = math.atan2(e[1], e[0])
-            ax = np.array([math.cos(yaw), math.sin(yaw)])
-            ay = np.array([-ax[1], ax[0]])
-            corners = np.array(
-                [
-                    centre + sx * ax * length / 2 + sy * ay * dep / 2
-                    for sx in (-1, 1)
-                    for sy in (-1, 1)
-                ]
-            )
-            if not _inside_convex(room, corners, t / 2 + 0.01):
-                continue
-            radius = 0.5 * math.hypot(length, dep)
-            if not _far_from_doors(corners, doors, cfg.door_width_m + 0.3):
-                continue
-            if not _far_from_doors(centre[None, :], doors, radius + cfg.door_width_m):
-                continue
-            if cat != "wall_shelf" and not _free(centre, radius, placed):
-                continue
-            obj_id = f"{cat}_{len(mb.objects)}"
-            z0 = 0.0 if cat != "wall_shelf" else hgt - 0.05
-            z1 = hgt
-            obj = mb.add_object(
-                SceneObject(
-                    object_id=obj_id,
-                    category=cat,
-                    center_xyz=(float(centre[0]), float(centre[1]), (z0 + z1) / 2),
-                    size_xyz=(float(length), float(dep), float(z1 - z0)),
-                    yaw_rad=float(yaw),
-                    front_xy=None if free_table else (float(inward[0]), float(inward[1])),
-                )
-            )
-            tex = furn_tex[int(rng.integers(len(furn_tex)))]
-            if cat == "table":
-                # Top and four legs: blocks the body band, the floor stays visible under it.
-                mb.add_box(centre, (length, dep), yaw, hgt - 0.05, hgt, wood_tex, 0.8, obj=obj)
-                for sx in (-1, 1):
-                    for sy in (-1, 1):
-                        leg = centre + sx * ax * (length / 2 - 0.06) + sy * ay * (dep / 2 - 0.06)
-                        mb.add_box(leg, (0.05, 0.05), yaw, 0.0, hgt - 0.05, wood_tex, 0.8, obj=obj)
-            elif cat == "sofa":
-                mb.add_box(centre, (length, dep), yaw, 0.0, 0.45, tex, 0.5, obj=obj)
-                back = centre - ay * (dep / 2 - 0.1)
-                mb.add_box(back, (length, 0.2), yaw, 0.45, hgt, tex, 0.5, obj=obj)
-            elif cat == "shelf":
-                mb.add_box(centre, (length, dep), yaw, 0.0, hgt, wood_tex, 0.8, obj=obj)
-                # Books: coloured blocks on the front face make it distinctive.
-                for _ in range(int(rng.integers(6, 14))):
-                    bx = rng.uniform(-length / 2 + 0.05, length / 2 - 0.05)
-                    bz = rng.uniform(0.2, hgt - 0.3)
-                    col = tuple(int(c) for c in rng.integers(30, 255, 3))
-                    p = centre + ax * bx + ay * (dep / 2 + 0.01)
-                    mb.add_box(
-                        p, (0.04 + 0.04 * rng.random(), 0.02), yaw, bz, bz + 0.25, -1, 1.0, col, obj
-                    )
-            else:
-                mb.add_box(centre, (length, dep), yaw, z0, z1, tex, 0.6, obj=obj)
-            if cat != "wall_shelf":
-                placed.append((centre, radius))
-            break
-
-
-def _place_poster(
-    mb: MeshBuilder,
-    rng: np.random.Generator,
-    cfg: ProceduralSceneConfig,
-    room: NDArray[np.float64],
-    doors: list[NDArray[np.float64]],
-    placed: list[tuple[NDArray[np.float64], float]],
-    image: NDArray[np.uint8],
-    label: str,
-) -> bool:
-    edges = _edge_frames(room)
-    t = cfg.wall_thickness_m
-    for _try in range(30):
-        a, e, ln = edges[int(rng.integers(len(edges)))]
-        w = rng.uniform(0.6, 1.2)
-        hgt = w * rng.uniform(0.6, 1.2)
-        if ln < w + 0.6:
-            continue
-        s = rng.uniform(w / 2 + 0.3, ln - w / 2 - 0.3)
-        inward = np.array([-e[1], e[0]])
-        centre = a + e * s + inward * (t / 2 + 0.012)
-        ends = np.array([centre - e * w / 2, centre + e * w / 2])
-        if not _far_from_doors(ends, doors, cfg.door_width_m / 2 + 0.2) or not _far_from_doors(
-            centre[None, :], doors, w / 2 + cfg.door_width_m / 2 + 0.2
-        ):
-            continue
-        # Keep posters clear of tall furniture standing in front of them.
-        if not _free(centre, w / 2, [(c, r) for c, r in placed]):
-            continue
-        zc = rng.uniform(1.25, 1.6)
-        tex = mb.add_texture(image)
-        obj = mb.add_object(
-            SceneObject(
-                object_id=f"poster_{len(mb.objects)}",
-                category="poster",
-                center_xyz=(float(centre[0]), float(centre[1]), float(zc)),
-                size_xyz=(float(w), 0.01, float(hgt)),
-                yaw_rad=float(math.atan2(e[1], e[0])),
-                front_xy=(float(inward[0]), float(inward[1])),
-                source=label,
-            )
-        )
-        # Seen from inside the room the wall runs right-to-left along e, so the
-        # poster's left edge is at +e.
-        left, right = centre + e * w / 2, centre - e * w / 2
-        corners = [
-            [left[0], left[1], zc + hgt / 2],
-            [right[0], right[1], zc + hgt / 2],
-            [right[0], right[1], zc - hgt / 2],
-            [left[0], left[1], zc - hgt / 2],
-        ]
-        mb.add_quad(corners, tex, (1.0, 1.0), obj=obj)
-        return True
-    return False
-
-
-def scene_from_ref(ref: SceneRef | dict[str, Any], *, cache_dir: str | None = None) -> Scene:
-    """Rebuild the scene an episode refers to.
-
-    Raises:
-        ConfigError: ``kind == "memory"`` (the scene was built in code and cannot be rebuilt).
-    """
-    r = SceneRef.from_dict(ref) if isinstance(ref, dict) else ref
-    if r.kind == "procedural":
-        assert r.seed is not None  # guaranteed by SceneRef.__post_init__
-        return ProceduralScene(r.seed, ProceduralSceneConfig.from_params(r.params))
-    if r.kind == "file":
-        from anyimagenav.sim.scene_io import load_scene
-
-        assert r.path is not None
-        scene: Scene = load_scene(r.path, cache_dir=cache_dir)
-        return scene
-    raise ConfigError("scene_from_ref: an in-memory scene cannot be rebuilt; pass the Scene itself")

@@ -21,7 +21,7 @@ from anyimagenav._validate import as_array, check_image
 from anyimagenav.errors import ConfigError
 from anyimagenav.sim.base import AgentBodyConfig
 from anyimagenav.sim.navigability import Navigability, navigability_for
-from anyimagenav.sim.scenes import Scene
+from anyimagenav.sim.scene import Scene
 from anyimagenav.types import Observation
 
 __all__ = [
@@ -184,9 +184,9 @@ def save_scene_pictures(
         Name -> path of every file written.
     """
     from anyimagenav.sim.base import SensorConfig, SimConfig
-    from anyimagenav.sim.episodes import generate_episodes
+    from anyimagenav.sim.episode_gen import generate_episodes
     from anyimagenav.sim.mesh_sim import MeshSimulator
-    from anyimagenav.sim.scenes import ProceduralScene
+    from anyimagenav.sim.procedural import ProceduralScene
 
     out = Path(out_dir)
     scene = ProceduralScene(seed)

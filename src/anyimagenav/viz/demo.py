@@ -66,8 +66,7 @@ def run_demo(
     from anyimagenav.agent import AnyImageNavAgent, action_to_str, run_episode
     from anyimagenav.eval.agent_runner import build_configs
     from anyimagenav.eval.harness import write_json_atomic
-    from anyimagenav.sim import MeshSimulator, ProceduralScene
-    from anyimagenav.sim.episodes import TaskSettings, generate_episodes
+    from anyimagenav.sim import MeshSimulator, ProceduralScene, TaskSettings, generate_episodes
     from anyimagenav.viz.bev import render_bev
     from anyimagenav.viz.canvas import save_png
     from anyimagenav.viz.frames import agent_bev_layers, compose_frame, state_lines

@@ -1,0 +1,263 @@
+"""The versioned JSON episode file: :func:`save_episodes`, :func:`load_episodes` and
+:data:`EPISODE_SCHEMA`."""
+
+from __future__ import annotations
+
+import gzip
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from anyimagenav.errors import ConfigError
+from anyimagenav.sim.episode import (
+    ImageNavEpisode,
+    InstanceImageNavEpisode,
+    TaskSettings,
+    difficulty_of,
+)
+from anyimagenav.sim.scene import SceneRef
+from anyimagenav.types import CameraIntrinsics
+
+__all__ = [
+    "EPISODE_FORMAT",
+    "EPISODE_FORMAT_VERSION",
+    "EPISODE_SCHEMA",
+    "episode_from_dict",
+    "episode_to_dict",
+    "load_episodes",
+    "save_episodes",
+]
+
+EPISODE_FORMAT = "anyimagenav.episodes"
+EPISODE_FORMAT_VERSION = 1
+
+
+EPISODE_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "title": "anyimagenav episodes",
+    "type": "object",
+    "required": ["format", "version", "episodes"],
+    "properties": {
+        "format": {"const": EPISODE_FORMAT},
+        "version": {"const": EPISODE_FORMAT_VERSION},
+        "episodes": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "required": [
+                    "episode_id",
+                    "task",
+                    "scene",
+                    "start_xyz",
+                    "start_yaw_rad",
+                    "goal_world_from_cam",
+                    "goal_camera",
+                    "geodesic_distance_m",
+                ],
+                "properties": {
+                    "episode_id": {"type": "string"},
+                    "task": {"enum": ["imagenav", "instance_imagenav"]},
+                    "scene": {
+                        "type": "object",
+                        "required": ["kind"],
+                        "properties": {
+                            "kind": {"enum": ["procedural", "file", "memory"]},
+                            "seed": {"type": "integer"},
+                            "params": {"type": "object"},
+                            "path": {"type": "string"},
+                        },
+                    },
+                    "start_xyz": {
+                        "type": "array",
+                        "items": {"type": "number"},
+                        "minItems": 3,
+                        "maxItems": 3,
+                    },
+                    "start_yaw_rad": {"type": "number"},
+                    "goal_world_from_cam": {
+                        "type": "array",
+                        "minItems": 4,
+                        "maxItems": 4,
+                        "items": {
+                            "type": "array",
+                            "items": {"type": "number"},
+                            "minItems": 4,
+                            "maxItems": 4,
+                        },
+                    },
+                    "goal_camera": {
+                        "type": "object",
+                        "required": ["width", "height", "fx", "fy", "cx", "cy"],
+                        "properties": {
+                            "width": {"type": "integer", "minimum": 1},
+                            "height": {"type": "integer", "minimum": 1},
+                            "fx": {"type": "number"},
+                            "fy": {"type": "number"},
+                            "cx": {"type": "number"},
+                            "cy": {"type": "number"},
+                        },
+                    },
+                    "geodesic_distance_m": {"type": "number", "minimum": 0},
+                    "difficulty": {"enum": ["easy", "medium", "hard", "extra"]},
+                    "settings": {
+                        "type": "object",
+                        "properties": {
+                            "success_distance_m": {"type": "number"},
+                            "max_steps": {"type": "integer"},
+                        },
+                    },
+                    "object_id": {"type": "string"},
+                    "object_category": {"type": "string"},
+                    "object_center_xyz": {"type": ["array", "null"]},
+                    "info": {"type": "object"},
+                },
+            },
+        },
+    },
+}
+"""JSON Schema of the episode file (checked by :func:`load_episodes` without a dependency)."""
+
+
+def episode_to_dict(ep: ImageNavEpisode) -> dict[str, Any]:
+    k = ep.goal_intrinsics
+    out: dict[str, Any] = {
+        "episode_id": ep.episode_id,
+        "task": ep.task,
+        "scene": ep.scene.to_dict(),
+        "start_xyz": [float(v) for v in ep.start_xyz],
+        "start_yaw_rad": float(ep.start_yaw_rad),
+        "goal_world_from_cam": [[float(v) for v in row] for row in ep.goal_world_from_cam],
+        "goal_camera": {
+            "width": k.width,
+            "height": k.height,
+            "fx": k.fx,
+            "fy": k.fy,
+            "cx": k.cx,
+            "cy": k.cy,
+        },
+        "geodesic_distance_m": float(ep.geodesic_distance_m),
+        "difficulty": ep.difficulty,
+        "settings": {
+            "success_distance_m": ep.settings.success_distance_m,
+            "max_steps": ep.settings.max_steps,
+        },
+        "info": dict(ep.info),
+    }
+    if isinstance(ep, InstanceImageNavEpisode):
+        out["object_id"] = ep.object_id
+        out["object_category"] = ep.object_category
+        out["object_center_xyz"] = (
+            None if ep.object_center_xyz is None else list(ep.object_center_xyz)
+        )
+    return out
+
+
+def episode_from_dict(d: Any, where: str) -> ImageNavEpisode:
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where}: an episode must be a JSON object")
+    required = EPISODE_SCHEMA["properties"]["episodes"]["items"]["required"]
+    missing = [k for k in required if k not in d]
+    if missing:
+        raise ConfigError(f"{where}: missing fields {missing}")
+    task = d["task"]
+    if task not in ("imagenav", "instance_imagenav"):
+        raise ConfigError(f"{where}: unknown task {task!r}")
+    cam = d["goal_camera"]
+    try:
+        intr = CameraIntrinsics(
+            fx=float(cam["fx"]),
+            fy=float(cam["fy"]),
+            cx=float(cam["cx"]),
+            cy=float(cam["cy"]),
+            width=int(cam["width"]),
+            height=int(cam["height"]),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: bad goal_camera {cam!r}") from exc
+    s = d.get("settings") or {}
+    settings = TaskSettings(
+        task=task,
+        success_distance_m=float(s.get("success_distance_m", 1.0)),
+        max_steps=int(s.get("max_steps", 1000 if task == "instance_imagenav" else 500)),
+    )
+    common: dict[str, Any] = {
+        "episode_id": str(d["episode_id"]),
+        "scene": SceneRef.from_dict(d["scene"]),
+        "start_xyz": np.asarray(d["start_xyz"], dtype=np.float64),
+        "start_yaw_rad": d["start_yaw_rad"],
+        "goal_world_from_cam": np.asarray(d["goal_world_from_cam"], dtype=np.float64),
+        "goal_intrinsics": intr,
+        "geodesic_distance_m": float(d["geodesic_distance_m"]),
+        "difficulty": str(d.get("difficulty", difficulty_of(float(d["geodesic_distance_m"])))),
+        "settings": settings,
+        "info": dict(d.get("info") or {}),
+    }
+    try:
+        if task == "imagenav":
+            return ImageNavEpisode(**common)
+        c = d.get("object_center_xyz")
+        return InstanceImageNavEpisode(
+            **common,
+            object_id=str(d.get("object_id", "")),
+            object_category=str(d.get("object_category", "")),
+            object_center_xyz=None if c is None else (float(c[0]), float(c[1]), float(c[2])),
+        )
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
+
+
+def open_text(path: Path, mode: str) -> Any:
+    if path.suffix == ".gz":
+        return gzip.open(path, mode + "t", encoding="utf-8")
+    return open(path, mode, encoding="utf-8")
+
+
+def save_episodes(episodes: Sequence[ImageNavEpisode], path: str | os.PathLike[str]) -> Path:
+    """Write episodes as versioned JSON (gzip-compressed when ``path`` ends in ``.gz``).
+
+    Returns:
+        The path written.
+    """
+    p = Path(path)
+    for k, ep in enumerate(episodes):
+        if not isinstance(ep, ImageNavEpisode):
+            raise ConfigError(f"episodes[{k}] is not an episode: {type(ep).__name__}")
+    doc = {
+        "format": EPISODE_FORMAT,
+        "version": EPISODE_FORMAT_VERSION,
+        "episodes": [episode_to_dict(ep) for ep in episodes],
+    }
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with open_text(p, "w") as fh:
+        json.dump(doc, fh, indent=None, separators=(",", ":"))
+    return p
+
+
+def load_episodes(path: str | os.PathLike[str]) -> list[ImageNavEpisode]:
+    """Read a file written by :func:`save_episodes`.
+
+    Raises:
+        ConfigError: Not an anyimagenav episode file, an unsupported version, or a
+            malformed episode (the message names its index).
+        FileNotFoundError: No such file.
+    """
+    p = Path(path)
+    with open_text(p, "r") as fh:
+        try:
+            doc = json.load(fh)
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{p}: not valid JSON ({exc})") from exc
+    if not isinstance(doc, dict) or doc.get("format") != EPISODE_FORMAT:
+        raise ConfigError(
+            f"{p}: not an anyimagenav episode file (for habitat-lab files use read_habitat_episodes)"
+        )
+    if doc.get("version") != EPISODE_FORMAT_VERSION:
+        raise ConfigError(f"{p}: unsupported episode format version {doc.get('version')!r}")
+    eps = doc.get("episodes")
+    if not isinstance(eps, list):
+        raise ConfigError(f"{p}: 'episodes' must be a list")
+    return [episode_from_dict(d, f"{p} episode {k}") for k, d in enumerate(eps)]
