@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,6 +26,7 @@ from anyimagenav.sim import (
     export_glb,
     load_scene,
     navigability_for,
+    scene_cache_dir,
     scene_from_ref,
 )
 from anyimagenav.sim.fixtures import box_room, quadrant_texture, two_rooms
@@ -220,6 +222,47 @@ def test_procedural_scene_round_trips_through_glb_and_cache(apartment, tmp_path)
     # Coplanar overlapping faces (wall boxes meeting at corners) may resolve differently
     # once the triangles are regrouped by material; depth is identical.
     assert np.mean(np.abs(a.astype(int) - b.astype(int)) <= 2) > 0.9
+
+
+def test_load_scene_caches_in_the_user_cache_dir_never_beside_the_mesh(tmp_path, monkeypatch):
+    data = tmp_path / "data"
+    path = export_glb(box_room(), data / "room.glb")
+    root = tmp_path / "cache-root"
+    monkeypatch.setenv("ANYIMAGENAV_CACHE_DIR", str(root))
+    assert scene_cache_dir() == root / "scenes"
+    assert scene_cache_dir(tmp_path / "mine") == tmp_path / "mine"
+    first = load_scene(path)
+    assert sorted(q.name for q in data.iterdir()) == ["room.glb"]  # nothing beside the scan
+    (entry,) = (root / "scenes").glob("room-*.npz")
+    again = load_scene(path)
+    assert again.vertices.tobytes() == first.vertices.tobytes()
+    assert list((root / "scenes").glob("*.npz")) == [entry]
+    # Another floor height is another entry; so is an edited file (size/mtime change).
+    load_scene(path, floor_z=0.0)
+    assert len(list((root / "scenes").glob("*.npz"))) == 2
+    export_glb(two_rooms(), path)
+    assert load_scene(path).num_triangles == two_rooms().num_triangles
+    assert len(list((root / "scenes").glob("*.npz"))) == 3
+    assert sorted(q.name for q in data.iterdir()) == ["room.glb"]
+
+
+def test_scene_cache_dir_defaults_to_the_platform_user_cache(monkeypatch):
+    import platformdirs
+
+    monkeypatch.delenv("ANYIMAGENAV_CACHE_DIR", raising=False)
+    want = Path(platformdirs.user_cache_dir("anyimagenav", appauthor=False)) / "scenes"
+    assert scene_cache_dir() == want
+    monkeypatch.setenv("ANYIMAGENAV_CACHE_DIR", "  ")  # blank: ignored
+    assert scene_cache_dir() == want
+
+
+def test_load_scene_without_a_writable_cache_still_loads(tmp_path):
+    path = export_glb(box_room(), tmp_path / "room.glb")
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("x")
+    scene = load_scene(path, cache_dir=blocker / "sub")
+    assert scene.num_triangles == box_room().num_triangles
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["not-a-dir", "room.glb"]
 
 
 def test_load_scene_rejects_bad_files(tmp_path):

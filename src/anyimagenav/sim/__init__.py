@@ -53,7 +53,12 @@ from anyimagenav.sim.navigability import Navigability, detect_floor_z, navigabil
 from anyimagenav.sim.procedural import ProceduralScene, ProceduralSceneConfig
 from anyimagenav.sim.raycast import RaycastRenderer
 from anyimagenav.sim.scene import Scene, SceneObject, SceneRef
-from anyimagenav.sim.scene_io import SUPPORTED_SUFFIXES, load_scene, scene_from_ref
+from anyimagenav.sim.scene_io import (
+    SUPPORTED_SUFFIXES,
+    load_scene,
+    scene_cache_dir,
+    scene_from_ref,
+)
 from anyimagenav.sim.threads import blas_threads, limited_blas_threads, set_blas_threads
 
 __all__ = [
@@ -97,6 +102,7 @@ __all__ = [
     "navigability_for",
     "read_habitat_episodes",
     "save_episodes",
+    "scene_cache_dir",
     "scene_from_ref",
     "set_blas_threads",
 ]

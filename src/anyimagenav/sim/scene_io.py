@@ -9,8 +9,13 @@ default); pass ``up_axis="y"`` for Y-up files (glTF's own convention,
 Habitat-converted assets). HM3D's default ``*.basis.glb`` textures are
 Basis-compressed and unreadable: use the raw ``.glb`` files.
 
-Loaded scenes are cached as ``.npz`` (next to the file, or in ``cache_dir``),
-keyed by the file's size, modification time and the load parameters.
+Loaded scenes are cached as ``.npz`` in a per-user cache directory, never next
+to the mesh (see :func:`scene_cache_dir`): ``cache_dir`` if given, else
+``$ANYIMAGENAV_CACHE_DIR/scenes``, else the platform's user cache directory
+(``~/.cache/anyimagenav/scenes`` on Linux, via ``platformdirs``). An entry is
+keyed by the file's resolved path, size and modification time and by the load
+parameters (up axis, floor height, texture size), so an edited or replaced mesh
+is loaded afresh.
 
 Scenes are exported with :func:`anyimagenav.sim.glb_export.export_glb`.
 """
@@ -34,7 +39,7 @@ from anyimagenav.sim.procedural import ProceduralScene, ProceduralSceneConfig
 from anyimagenav.sim.scene import Scene, SceneRef
 from anyimagenav.sim.textures import to_square_pow2
 
-__all__ = ["SUPPORTED_SUFFIXES", "load_scene", "scene_from_ref"]
+__all__ = ["CACHE_DIR_ENV", "SUPPORTED_SUFFIXES", "load_scene", "scene_cache_dir", "scene_from_ref"]
 
 logger = logging.getLogger(__name__)
 
@@ -42,6 +47,32 @@ SUPPORTED_SUFFIXES = (".glb", ".gltf", ".obj", ".ply")
 """Mesh file types :func:`load_scene` reads."""
 
 _CACHE_VERSION = 1
+
+CACHE_DIR_ENV = "ANYIMAGENAV_CACHE_DIR"
+"""Environment variable naming the root of anyimagenav's caches (scenes go to ``scenes/`` in it)."""
+
+
+def scene_cache_dir(cache_dir: str | os.PathLike[str] | None = None) -> Path:
+    """Where :func:`load_scene` keeps its ``.npz`` scene caches.
+
+    Args:
+        cache_dir: An explicit directory, used as it is.
+
+    Returns:
+        ``cache_dir`` if given; else ``$ANYIMAGENAV_CACHE_DIR/scenes`` when that
+        variable is set and not empty; else ``<user cache dir>/scenes``, the
+        platform's convention from ``platformdirs`` (``~/.cache/anyimagenav`` or
+        ``$XDG_CACHE_HOME/anyimagenav`` on Linux, ``~/Library/Caches/anyimagenav``
+        on macOS, ``%LOCALAPPDATA%\\anyimagenav\\Cache`` on Windows). Nothing is
+        created here.
+    """
+    if cache_dir is not None:
+        return Path(cache_dir)
+    env = os.environ.get(CACHE_DIR_ENV, "").strip()
+    if env:
+        return Path(env).expanduser() / "scenes"
+    platformdirs = require("platformdirs", extra="core", purpose="the per-user scene cache")
+    return Path(platformdirs.user_cache_dir("anyimagenav", appauthor=False)) / "scenes"
 
 
 def _pow2_at_most(n: int, cap: int) -> int:
@@ -66,9 +97,10 @@ def load_scene(
         path: ``.glb``, ``.gltf``, ``.obj`` or ``.ply`` file.
         up_axis: ``"z"`` (HM3D / Gibson / MP3D glb as stored, Replica) or ``"y"``.
         floor_z: Floor height; detected (largest horizontal area) when None.
-        cache_dir: Where to keep the ``.npz`` cache (default: next to the file,
-            skipped if that folder is read-only).
-        use_cache: Read and write the cache.
+        cache_dir: Where to keep the ``.npz`` cache (default: :func:`scene_cache_dir`,
+            the per-user cache directory; nothing is ever written next to ``path``).
+        use_cache: Read and write the cache (a cache that cannot be written is
+            skipped with a log message, never an error).
         max_texture_size: Textures are resized to a power-of-two square at most this big.
 
     Raises:
@@ -97,19 +129,15 @@ def load_scene(
         "mtime": st.st_mtime_ns,
     }
     key = hashlib.sha1(json.dumps([str(p.resolve()), params]).encode()).hexdigest()[:16]
-    cache_path = (
-        Path(cache_dir) / f"{p.stem}-{key}.npz"
-        if cache_dir is not None
-        else p.with_name(f"{p.name}.{key}.anyimagenav.npz")
-    )
+    cache_path = scene_cache_dir(cache_dir) / f"{p.stem}-{key}.npz" if use_cache else None
     ref = SceneRef("file", path=str(p))
-    if use_cache and cache_path.is_file():
+    if cache_path is not None and cache_path.is_file():
         try:
             return _read_cache(cache_path, ref, p.stem)
         except (OSError, ValueError, KeyError) as exc:
             logger.warning("ignoring unreadable scene cache %s (%s)", cache_path, exc)
     scene = _load_uncached(p, suffix, up_axis, floor_z, max_texture_size, ref)
-    if use_cache:
+    if cache_path is not None:
         try:
             cache_path.parent.mkdir(parents=True, exist_ok=True)
             _write_cache(cache_path, scene)

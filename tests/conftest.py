@@ -1,0 +1,21 @@
+"""Shared test setup: no test writes into the user's own cache directory."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+
+import pytest
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _private_cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    # load_scene caches under $ANYIMAGENAV_CACHE_DIR (else ~/.cache/anyimagenav):
+    # point it at a temporary folder for the whole session, subprocesses included.
+    old = os.environ.get("ANYIMAGENAV_CACHE_DIR")
+    os.environ["ANYIMAGENAV_CACHE_DIR"] = str(tmp_path_factory.mktemp("anyimagenav-cache"))
+    yield
+    if old is None:
+        os.environ.pop("ANYIMAGENAV_CACHE_DIR", None)
+    else:
+        os.environ["ANYIMAGENAV_CACHE_DIR"] = old
