@@ -28,6 +28,8 @@ from anyimagenav.sim.base import (
     SimConfig,
     Simulator,
     camera_world_from_cam,
+    check_action,
+    resolve_move_by,
 )
 from anyimagenav.sim.episode import (
     DIFFICULTY_RANGES_M,
@@ -36,6 +38,7 @@ from anyimagenav.sim.episode import (
     InstanceImageNavEpisode,
     TaskSettings,
     difficulty_of,
+    make_episode,
 )
 from anyimagenav.sim.episode_file import (
     EPISODE_SCHEMA,
@@ -46,6 +49,11 @@ from anyimagenav.sim.episode_file import (
 )
 from anyimagenav.sim.episode_gen import generate_episodes
 from anyimagenav.sim.glb_export import export_glb
+from anyimagenav.sim.goal_photo import (
+    DEFAULT_GOAL_HFOV_DEG,
+    goal_photo_intrinsics,
+    load_goal_photo,
+)
 from anyimagenav.sim.habitat_episodes import habitat_imagenav_goal_yaw, read_habitat_episodes
 from anyimagenav.sim.mesh_builder import MeshBuilder
 from anyimagenav.sim.mesh_sim import MeshSimulator, move_body
@@ -62,6 +70,7 @@ from anyimagenav.sim.scene_io import (
 from anyimagenav.sim.threads import blas_threads, limited_blas_threads, set_blas_threads
 
 __all__ = [
+    "DEFAULT_GOAL_HFOV_DEG",
     "DIFFICULTY_RANGES_M",
     "EPISODE_SCHEMA",
     "SUPPORTED_SUFFIXES",
@@ -88,19 +97,24 @@ __all__ = [
     "TaskSettings",
     "blas_threads",
     "camera_world_from_cam",
+    "check_action",
     "detect_floor_z",
     "difficulty_of",
     "episode_from_dict",
     "episode_to_dict",
     "export_glb",
     "generate_episodes",
+    "goal_photo_intrinsics",
     "habitat_imagenav_goal_yaw",
     "limited_blas_threads",
     "load_episodes",
+    "load_goal_photo",
     "load_scene",
+    "make_episode",
     "move_body",
     "navigability_for",
     "read_habitat_episodes",
+    "resolve_move_by",
     "save_episodes",
     "scene_cache_dir",
     "scene_from_ref",

@@ -39,6 +39,8 @@ __all__ = [
     "SimConfig",
     "Simulator",
     "camera_world_from_cam",
+    "check_action",
+    "resolve_move_by",
 ]
 
 
@@ -284,6 +286,10 @@ class Simulator(Protocol):
 def check_action(action: object) -> AgentAction:
     """Return ``action`` if it is a :class:`DiscreteAction` or :class:`MoveBy`.
 
+    Every simulator's ``step`` starts with it, so an int, a string or another
+    enum fails the same way everywhere (a simulator author's first line of
+    ``step``).
+
     Raises:
         ConfigError: Anything else (an int, a string, another enum).
     """
@@ -293,3 +299,29 @@ def check_action(action: object) -> AgentAction:
         f"action: expected a DiscreteAction or MoveBy, got {action!r} "
         f"(known discrete actions: {', '.join(a.name for a in DiscreteAction)})"
     )
+
+
+def resolve_move_by(action: MoveBy, yaw_rad: float, config: SimConfig) -> tuple[float, float]:
+    """What a :class:`MoveBy` does from heading ``yaw_rad``: turn first, then move.
+
+    The turn is clipped to ``[-max_turn_deg, max_turn_deg]`` and added to the
+    heading; the forward distance is clipped to ``[-max_forward_m, max_forward_m]``
+    and driven along the *new* heading (negative backs away). The built-in and
+    the Habitat simulators both step this way; a simulator of your own should too,
+    so that agents behave the same in it.
+
+    Args:
+        action: The continuous action.
+        yaw_rad: The agent's heading before the action (CCW from +X).
+        config: The simulator's limits (``max_turn_deg``, ``max_forward_m``).
+
+    Returns:
+        ``(new_yaw_rad, forward_m)``: the displacement is
+        ``forward_m * (cos(new_yaw), sin(new_yaw))`` in the world XY plane (the body
+        then slides or stops at obstacles as the simulator's motion model says).
+        ``new_yaw_rad`` is not wrapped; wrap it to [-pi, pi) once, when storing it.
+    """
+    lim = math.radians(config.max_turn_deg)
+    yaw = yaw_rad + max(-lim, min(lim, action.turn_rad))
+    forward = max(-config.max_forward_m, min(config.max_forward_m, action.forward_m))
+    return yaw, forward

@@ -14,11 +14,12 @@ that every simulator (ours, Habitat, a user's) can import them alone.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from anyimagenav._validate import as_array, as_pose
 from anyimagenav.errors import ConfigError, DegenerateInputError
@@ -32,6 +33,7 @@ __all__ = [
     "InstanceImageNavEpisode",
     "TaskSettings",
     "difficulty_of",
+    "make_episode",
 ]
 
 DIFFICULTY_RANGES_M: dict[str, tuple[float, float]] = {
@@ -101,6 +103,11 @@ class ImageNavEpisode:
     """Success radius and step budget."""
     info: dict[str, Any] = field(default_factory=dict)
     """Extras (source file, habitat ids, how the goal yaw was derived)."""
+    goal_image_path: str | None = None
+    """A goal photo file used instead of a rendered one (the user's own picture; see
+    :mod:`anyimagenav.sim.goal_photo`). ``goal_intrinsics`` are then that photo's
+    intrinsics (their size must be the photo's) and ``goal_world_from_cam`` is its
+    pose, used only for scoring. None: the simulator renders the goal."""
 
     task = "imagenav"
 
@@ -124,6 +131,15 @@ class ImageNavEpisode:
                 f"episode {self.episode_id}: geodesic_distance_m must be >= 0, got {g}"
             )
         object.__setattr__(self, "geodesic_distance_m", g)
+        if self.goal_image_path is not None:
+            if not isinstance(self.goal_image_path, (str, os.PathLike)) or not str(
+                self.goal_image_path
+            ):
+                raise ConfigError(
+                    f"episode {self.episode_id}: goal_image_path must be a file path or None, "
+                    f"got {self.goal_image_path!r}"
+                )
+            object.__setattr__(self, "goal_image_path", os.fspath(self.goal_image_path))
 
     @property
     def goal_xyz(self) -> NDArray[np.float64]:
@@ -170,3 +186,55 @@ class InstanceImageNavEpisode(ImageNavEpisode):
 
 Episode = ImageNavEpisode
 """Any episode (Instance ImageNav episodes are a subclass)."""
+
+
+def make_episode(
+    start_xyz: ArrayLike,
+    start_yaw_rad: float,
+    goal_world_from_cam: ArrayLike,
+    goal_intrinsics: CameraIntrinsics,
+    *,
+    episode_id: str = "episode-0",
+    goal_image_path: str | os.PathLike[str] | None = None,
+    geodesic_distance_m: float = math.inf,
+    settings: TaskSettings | None = None,
+    scene: SceneRef | None = None,
+) -> ImageNavEpisode:
+    """An ImageNav episode for any simulator, with no scene to name.
+
+    For a simulator of your own (a robot bridge, another engine) that holds its
+    scene itself: ``scene`` defaults to ``SceneRef("memory")``, which says "the
+    simulator's own scene" (the built-in simulator accepts it for any scene);
+    an unknown geodesic distance is ``inf``, and ``run_episode`` then asks the
+    simulator's ``geodesic_distance_m`` (SPL is 0 when that cannot tell either).
+
+    Args:
+        start_xyz: (3,) floor point under the agent at the start (world, metres).
+        start_yaw_rad: Start heading, CCW about +Z from +X.
+        goal_world_from_cam: (4, 4) goal camera pose (OpenCV axes), for scoring.
+        goal_intrinsics: The goal photo's intrinsics.
+        episode_id: Unique id.
+        goal_image_path: The goal photo's file, if the simulator is not to render it.
+        geodesic_distance_m: Shortest start-goal path length, ``inf`` when unknown.
+        settings: Success radius and step budget (the paper's ImageNav settings by default).
+        scene: The scene reference, if there is one.
+
+    Returns:
+        The episode.
+
+    Raises:
+        ShapeError / ConventionError: Bad start or pose.
+        ConfigError: Bad intrinsics, settings or path.
+    """
+    return ImageNavEpisode(
+        episode_id=episode_id,
+        scene=scene if scene is not None else SceneRef("memory"),
+        start_xyz=np.asarray(start_xyz, dtype=np.float64),
+        start_yaw_rad=start_yaw_rad,
+        goal_world_from_cam=np.asarray(goal_world_from_cam, dtype=np.float64),
+        goal_intrinsics=goal_intrinsics,
+        geodesic_distance_m=geodesic_distance_m,
+        difficulty=difficulty_of(geodesic_distance_m),
+        settings=settings if settings is not None else TaskSettings.for_task("imagenav"),
+        goal_image_path=None if goal_image_path is None else os.fspath(goal_image_path),
+    )

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gzip
 import json
 import os
@@ -114,6 +115,7 @@ EPISODE_SCHEMA: dict[str, Any] = {
                     "object_category": {"type": "string"},
                     "object_center_xyz": {"type": ["array", "null"]},
                     "info": {"type": "object"},
+                    "goal_image_path": {"type": "string", "minLength": 1},
                 },
             },
         },
@@ -123,6 +125,7 @@ EPISODE_SCHEMA: dict[str, Any] = {
 
 
 def episode_to_dict(ep: ImageNavEpisode) -> dict[str, Any]:
+    """One episode as the file's JSON object (see :data:`EPISODE_SCHEMA`)."""
     k = ep.goal_intrinsics
     out: dict[str, Any] = {
         "episode_id": ep.episode_id,
@@ -147,6 +150,8 @@ def episode_to_dict(ep: ImageNavEpisode) -> dict[str, Any]:
         },
         "info": dict(ep.info),
     }
+    if ep.goal_image_path is not None:
+        out["goal_image_path"] = ep.goal_image_path
     if isinstance(ep, InstanceImageNavEpisode):
         out["object_id"] = ep.object_id
         out["object_category"] = ep.object_category
@@ -156,7 +161,15 @@ def episode_to_dict(ep: ImageNavEpisode) -> dict[str, Any]:
     return out
 
 
-def episode_from_dict(d: Any, where: str) -> ImageNavEpisode:
+def episode_from_dict(d: Any, where: str = "episode") -> ImageNavEpisode:
+    """The episode of one JSON object of the file (the inverse of :func:`episode_to_dict`).
+
+    A relative ``goal_image_path`` is kept as it is (:func:`load_episodes` resolves it
+    against the file's folder).
+
+    Raises:
+        ConfigError: A missing or malformed field (the message starts with ``where``).
+    """
     if not isinstance(d, dict):
         raise ConfigError(f"{where}: an episode must be a JSON object")
     required = EPISODE_SCHEMA["properties"]["episodes"]["items"]["required"]
@@ -196,6 +209,11 @@ def episode_from_dict(d: Any, where: str) -> ImageNavEpisode:
         "settings": settings,
         "info": dict(d.get("info") or {}),
     }
+    photo = d.get("goal_image_path")
+    if photo is not None:
+        if not isinstance(photo, str) or not photo:
+            raise ConfigError(f"{where}: goal_image_path must be a non-empty string, got {photo!r}")
+        common["goal_image_path"] = photo
     try:
         if task == "imagenav":
             return ImageNavEpisode(**common)
@@ -260,4 +278,11 @@ def load_episodes(path: str | os.PathLike[str]) -> list[ImageNavEpisode]:
     eps = doc.get("episodes")
     if not isinstance(eps, list):
         raise ConfigError(f"{p}: 'episodes' must be a list")
-    return [episode_from_dict(d, f"{p} episode {k}") for k, d in enumerate(eps)]
+    out = [episode_from_dict(d, f"{p} episode {k}") for k, d in enumerate(eps)]
+    # A relative goal photo path is relative to the episode file's folder.
+    return [
+        dataclasses.replace(ep, goal_image_path=str(p.parent / ep.goal_image_path))
+        if ep.goal_image_path is not None and not Path(ep.goal_image_path).is_absolute()
+        else ep
+        for ep in out
+    ]

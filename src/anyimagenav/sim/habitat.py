@@ -34,7 +34,8 @@ from anyimagenav.geometry.frames import (
     ours_to_habitat_points,
     quat_xyzw_from_matrix,
 )
-from anyimagenav.sim.base import GoalImage, SimConfig, check_action
+from anyimagenav.sim.base import GoalImage, SimConfig, check_action, resolve_move_by
+from anyimagenav.sim.goal_photo import load_goal_photo
 from anyimagenav.types import CameraIntrinsics, Observation
 
 if TYPE_CHECKING:
@@ -208,11 +209,17 @@ class HabitatSimulator:
         goal_pose = as_pose("episode.goal_world_from_cam", episode.goal_world_from_cam)
         self._set_agent(p_hab, habitat_quat_xyzw_from_yaw(float(episode.start_yaw_rad)))
         self._step, self._stopped = 0, False
-        self._goal = GoalImage(
-            self._render_goal(goal_pose, episode.goal_intrinsics),
-            episode.goal_intrinsics,
-            goal_pose,
+        photo = getattr(episode, "goal_image_path", None)
+        rgb = (
+            self._render_goal(goal_pose, episode.goal_intrinsics)
+            if photo is None
+            else load_goal_photo(
+                photo,
+                episode.goal_intrinsics,
+                field=f"episode {episode.episode_id!r}: goal_image_path",
+            )
         )
+        self._goal = GoalImage(rgb, episode.goal_intrinsics, goal_pose)
         return self._observe(self._sim.get_sensor_observations(), False)
 
     def _render_goal(self, pose: NDArray[np.float64], intr: CameraIntrinsics) -> NDArray[np.uint8]:
@@ -263,9 +270,7 @@ class HabitatSimulator:
         pos = np.asarray(state.position, dtype=np.float64)
         r = state.rotation
         yaw = yaw_from_habitat_quat_xyzw([r.x, r.y, r.z, r.w])
-        lim = math.radians(cfg.max_turn_deg)
-        yaw += max(-lim, min(lim, act.turn_rad))
-        fwd = max(-cfg.max_forward_m, min(cfg.max_forward_m, act.forward_m))
+        yaw, fwd = resolve_move_by(act, yaw, cfg)
         delta = ours_to_habitat_points(np.array([[fwd * math.cos(yaw), fwd * math.sin(yaw), 0.0]]))[
             0
         ]

@@ -35,8 +35,10 @@ from anyimagenav.sim.base import (
     SimConfig,
     camera_world_from_cam,
     check_action,
+    resolve_move_by,
 )
 from anyimagenav.sim.episode import Episode
+from anyimagenav.sim.goal_photo import load_goal_photo
 from anyimagenav.sim.navigability import Navigability, navigability_for
 from anyimagenav.sim.raycast import RaycastRenderer
 from anyimagenav.sim.scene import Scene, SceneRef
@@ -179,6 +181,7 @@ class MeshSimulator:
         self._state: AgentState | None = None
         self._episode: Episode | None = None
         self._goal: GoalImage | None = None
+        self._goal_spec: tuple[NDArray[np.float64], CameraIntrinsics] | None = None
         self._step = 0
         self._stopped = False
         self._rng = np.random.default_rng(self.config.seed)
@@ -280,10 +283,16 @@ class MeshSimulator:
         return None if abs(z - self.scene.floor_z) <= climb else z
 
     def reset(self, episode: Episode) -> Observation:
-        """Start ``episode``: place the agent and render the goal image.
+        """Start ``episode``: place the agent and set the goal image.
+
+        The goal image is the episode's ``goal_image_path`` photo when it names one
+        (read here), else rendered from ``goal_world_from_cam`` with
+        ``goal_intrinsics`` on the first :meth:`goal_image` call.
 
         Raises:
-            ConfigError: The episode belongs to another scene.
+            ConfigError: The episode belongs to another scene, or its goal photo is
+                missing or unreadable.
+            ShapeError: ``goal_intrinsics`` are for another size than the goal photo.
             DegenerateInputError: Start or goal not navigable, goal unreachable,
                 non-finite poses.
         """
@@ -325,13 +334,19 @@ class MeshSimulator:
         self._rng = np.random.default_rng(
             [self.config.seed, zlib.crc32(str(episode.episode_id).encode())]
         )
-        goal_rgb, _, _ = self.renderer.render(
-            goal_pose,
-            episode.goal_intrinsics,
-            mipmap=self.config.sensor.mipmap,
-            supersample=self.config.sensor.supersample,
-        )
-        self._goal = GoalImage(goal_rgb, episode.goal_intrinsics, goal_pose)
+        photo = getattr(episode, "goal_image_path", None)
+        if photo is not None:
+            # The user's own photo: read it now, so a bad file fails at reset.
+            rgb = load_goal_photo(
+                photo,
+                episode.goal_intrinsics,
+                field=f"episode {episode.episode_id!r}: goal_image_path",
+            )
+            self._goal = GoalImage(rgb, episode.goal_intrinsics, goal_pose)
+        else:
+            # Rendered on first use: a caller that never asks pays nothing.
+            self._goal = None
+            self._goal_spec = (goal_pose, episode.goal_intrinsics)
         return self._observe(False)
 
     def reset_to(
@@ -354,7 +369,7 @@ class MeshSimulator:
             raise DegenerateInputError(f"position {p.tolist()} is not navigable")
         z = self._nav.floor_at(p[None, :2])[0]
         self._state = AgentState((float(p[0]), float(p[1]), float(z)), yaw, pitch)
-        self._episode, self._goal = None, None
+        self._episode, self._goal, self._goal_spec = None, None, None
         self._step, self._stopped = 0, False
         self._rng = np.random.default_rng(self.config.seed)
         return self._observe(False)
@@ -366,7 +381,14 @@ class MeshSimulator:
             ConfigError: No episode has been reset.
         """
         if self._goal is None:
-            raise ConfigError("goal_image: no episode is active (call reset(episode) first)")
+            if self._goal_spec is None:
+                raise ConfigError("goal_image: no episode is active (call reset(episode) first)")
+            pose, intr = self._goal_spec
+            sc = self.config.sensor
+            rgb, _, _ = self.renderer.render(
+                pose, intr, mipmap=sc.mipmap, supersample=sc.supersample
+            )
+            self._goal = GoalImage(rgb, intr, pose)
         return self._goal
 
     def step(self, action: AgentAction) -> Observation:
@@ -382,11 +404,7 @@ class MeshSimulator:
         yaw, pitch = st.yaw_rad, st.pitch_rad
         forward = 0.0
         if isinstance(act, MoveBy):
-            turn = max(
-                -math.radians(cfg.max_turn_deg), min(math.radians(cfg.max_turn_deg), act.turn_rad)
-            )
-            yaw = yaw + turn
-            forward = max(-cfg.max_forward_m, min(cfg.max_forward_m, act.forward_m))
+            yaw, forward = resolve_move_by(act, yaw, cfg)
         elif act is DiscreteAction.STOP:
             self._stopped = True
         elif act is DiscreteAction.MOVE_FORWARD:
