@@ -57,8 +57,8 @@ def test_navigate_scores_a_users_scan_and_photo(user_data, tmp_path, monkeypatch
     code = main(
         [
             "navigate", "--scene", str(user_data["scan"]), "--goal", str(user_data["photo"]),
-            "--goal-hfov", "70", "--goal-pose", user_data["goal_pose"],
-            "--start", user_data["start"], "--out", str(out),
+            "--goal-hfov", "70", f"--goal-pose={user_data['goal_pose']}",
+            f"--start={user_data['start']}", "--out", str(out),
             "--resolution", "64x64", "--max-steps", "25", "--fps", "4",
         ]
     )  # fmt: skip
@@ -128,8 +128,7 @@ def test_navigate_errors_name_what_is_wrong(user_data, tmp_path, capsys, extra, 
     for k in it:
         args[k] = next(it).format(data=user_data["data"])
     argv = ["navigate", "--resolution", "32x32", "--max-steps", "2", "--no-video"]
-    for k, v in args.items():
-        argv += [k, v]
+    argv += [f"{k}={v}" for k, v in args.items()]
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert err.startswith("anyimagenav navigate: error:") and message in err, err

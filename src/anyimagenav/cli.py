@@ -425,7 +425,8 @@ def build_parser() -> argparse.ArgumentParser:
         "DIR/scene_topdown.png and DIR/metrics.json (scored when --goal-pose is given). "
         "Nothing is written next to the mesh (its cache goes to the per-user cache "
         "directory, $ANYIMAGENAV_CACHE_DIR to move it). Poses are in the mesh's Z-up world "
-        "(docs/conventions.md), headings in degrees counter-clockwise from +x.",
+        "(docs/conventions.md), headings in degrees counter-clockwise from +x; write "
+        "--start=-1.2,0.4,90 (with '=') when the first number is negative.",
     )
     p.add_argument("--scene", required=True, metavar="MESH", help="your mesh file")
     p.add_argument("--goal", required=True, metavar="IMAGE", help="the goal photo (PNG, JPEG...)")
