@@ -59,9 +59,7 @@ def _episodes_module() -> Any:
 
 def episode_record(ep: Any) -> dict[str, Any]:
     """The harness record of a simulator episode (JSON-able)."""
-    mod = _episodes_module()
-    to_dict = getattr(mod, "episode_to_dict", None) or mod._episode_to_dict
-    data = to_dict(ep)
+    data = _episodes_module().episode_to_dict(ep)
     scene = data.get("scene") or {}
     scene_id = scene.get("path") or (
         f"procedural-{scene.get('seed')}" if scene.get("kind") == "procedural" else None
@@ -90,11 +88,7 @@ def episode_from_record(record: Mapping[str, Any]) -> Any:
             f"episode {record.get('episode_id')!r}: the record has no 'episode' dict "
             "(not an anyimagenav episode set; use a custom --runner for plain records)"
         )
-    mod = _episodes_module()
-    from_dict = getattr(mod, "episode_from_dict", None)
-    if from_dict is not None:
-        return from_dict(dict(data))
-    return mod._episode_from_dict(dict(data), f"episode {record.get('episode_id')!r}")
+    return _episodes_module().episode_from_dict(dict(data), f"episode {record.get('episode_id')!r}")
 
 
 def _settings_from_episodes(eps: Sequence[Any]) -> dict[str, Any]:
