@@ -76,16 +76,7 @@ LAYERS: tuple[Layer, ...] = (
 AGENT_NEVER_LOADS = (f"{ROOT}.eval", f"{ROOT}.sim", f"{ROOT}.viz", f"{ROOT}.apps", f"{ROOT}.cli")
 """What ``import anyimagenav.agent`` must not load, directly or through anything it imports."""
 
-KNOWN_SIM_CYCLES: dict[str, frozenset[str]] = {
-    # issue 12: scenes.py imports navigability (navigability_for) and scene_io (load_scene)
-    # inside functions, and both import Scene from scenes.py. (The base / episodes /
-    # mesh_sim ties of the issue run only under TYPE_CHECKING, or one way lazily, so they
-    # are no cycle here.) The simulator's split is under way in a branch of its own; the
-    # lead removes this entry after merging it.
-    "sim: Scene vs. navigability and scene_io": frozenset(
-        {f"{ROOT}.sim.navigability", f"{ROOT}.sim.scene_io", f"{ROOT}.sim.scenes"}
-    ),
-}
+KNOWN_SIM_CYCLES: dict[str, frozenset[str]] = {}
 """The only cycles tolerated, by name: a cycle passes if all its modules lie in one entry."""
 
 
@@ -273,6 +264,8 @@ def test_no_cycles_between_modules(graph: Graph) -> None:
 
 
 def test_the_known_sim_cycles_still_exist_so_the_allow_list_stays_honest(graph: Graph) -> None:
+    # The allow-list is empty since sim/ was split; an entry added later must name a
+    # cycle that exists, or be removed.
     cycles = find_cycles(graph)
     stale = [name for name, known in KNOWN_SIM_CYCLES.items() if not any(c & known for c in cycles)]
     assert not stale, f"no cycle left in {stale}: remove the entry from KNOWN_SIM_CYCLES"

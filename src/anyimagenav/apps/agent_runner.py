@@ -37,8 +37,7 @@ from anyimagenav.eval.overrides import apply_overrides
 from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS, episode_from_record
 from anyimagenav.exploration import FrontierScorerConfig
 from anyimagenav.mapping.relevance import RelevanceGateConfig, RelevanceMapConfig
-from anyimagenav.sim import MeshSimulator, SimConfig, Simulator
-from anyimagenav.sim.scenes import Scene, scene_from_ref
+from anyimagenav.sim import MeshSimulator, Scene, SimConfig, Simulator, scene_from_ref
 from anyimagenav.types import Observation
 from anyimagenav.viz.bev import render_bev
 from anyimagenav.viz.frames import agent_bev_layers, state_lines

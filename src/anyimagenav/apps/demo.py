@@ -27,8 +27,7 @@ from anyimagenav.eval.episode import run_episode
 from anyimagenav.eval.harness import write_json_atomic
 from anyimagenav.eval.presets import resolve_config
 from anyimagenav.geometry import yaw_of
-from anyimagenav.sim import MeshSimulator, ProceduralScene
-from anyimagenav.sim.episodes import TaskSettings, generate_episodes
+from anyimagenav.sim import MeshSimulator, ProceduralScene, TaskSettings, generate_episodes
 from anyimagenav.sim.render import save_png as save_sim_png
 from anyimagenav.sim.render import topdown_image
 from anyimagenav.types import Observation

@@ -1,6 +1,6 @@
-"""The ``anyimagenav`` command: demo, episodes, eval, report, ablate, bench.
+"""The ``anyimagenav`` command: demo, navigate, episodes, eval, report, ablate, bench.
 
-One module per command (``cli/demo.py``, ``episodes.py``, ``evaluate.py``,
+One module per command (``cli/demo.py``, ``navigate.py``, ``episodes.py``, ``evaluate.py``,
 ``report.py``, ``ablate.py``), each with its ``register(sub)`` (the options) and
 ``run(args)``; this module assembles the parser and runs a command. Run
 ``anyimagenav COMMAND --help`` for each command's options. Every error a
@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from anyimagenav.cli import ablate, demo, episodes, evaluate, report
+from anyimagenav.cli import ablate, demo, episodes, evaluate, navigate, report
 from anyimagenav.cli._common import PROG as _PROG
 from anyimagenav.cli._common import one_line as _one_line
 from anyimagenav.errors import AnyImageNavError, ConfigError
@@ -100,14 +100,14 @@ def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``anyimagenav`` command (all subcommands)."""
     parser = argparse.ArgumentParser(
         prog=_PROG,
-        description="Precise, last-meter image-goal navigation: run the demo, make episode "
-        "sets, evaluate them on one machine or a Ray cluster, and build the paper's tables.",
+        description="Precise, last-meter image-goal navigation: run the demo or your own scan "
+        "and photo, make episode sets, evaluate them on one machine or a Ray cluster, and build the paper's tables.",
         epilog="Run 'anyimagenav COMMAND --help' for a command's options. "
         "Documentation: docs/evaluation.md.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    for command in (demo, episodes, evaluate, report, ablate):
+    for command in (demo, navigate, episodes, evaluate, report, ablate):
         command.register(sub)
 
     p = sub.add_parser(

@@ -1,7 +1,7 @@
 """Episode sets for the built-in simulator: generate, save with task settings, load.
 
 An episode set written by ``anyimagenav episodes`` is the simulator's versioned
-episode file (:func:`anyimagenav.sim.episodes.save_episodes`) with one more
+episode file (:func:`anyimagenav.sim.save_episodes`) with one more
 top-level key, ``"settings"``, pinning everything a run needs::
 
     {"task": "imagenav", "action_space": "discrete",
@@ -52,16 +52,14 @@ DEFAULT_SETTINGS: dict[str, Any] = {
 
 
 def _episodes_module() -> Any:
-    from anyimagenav.sim import episodes
+    import anyimagenav.sim as episodes
 
     return episodes
 
 
 def episode_record(ep: Any) -> dict[str, Any]:
     """The harness record of a simulator episode (JSON-able)."""
-    mod = _episodes_module()
-    to_dict = getattr(mod, "episode_to_dict", None) or mod._episode_to_dict
-    data = to_dict(ep)
+    data = _episodes_module().episode_to_dict(ep)
     scene = data.get("scene") or {}
     scene_id = scene.get("path") or (
         f"procedural-{scene.get('seed')}" if scene.get("kind") == "procedural" else None
@@ -90,11 +88,7 @@ def episode_from_record(record: Mapping[str, Any]) -> Any:
             f"episode {record.get('episode_id')!r}: the record has no 'episode' dict "
             "(not an anyimagenav episode set; use a custom --runner for plain records)"
         )
-    mod = _episodes_module()
-    from_dict = getattr(mod, "episode_from_dict", None)
-    if from_dict is not None:
-        return from_dict(dict(data))
-    return mod._episode_from_dict(dict(data), f"episode {record.get('episode_id')!r}")
+    return _episodes_module().episode_from_dict(dict(data), f"episode {record.get('episode_id')!r}")
 
 
 def _settings_from_episodes(eps: Sequence[Any]) -> dict[str, Any]:
@@ -246,8 +240,14 @@ def generate_episode_set(
     Raises:
         ConfigError: Bad settings; DegenerateInputError: a scene cannot host the episodes.
     """
-    from anyimagenav.sim import ProceduralScene, SensorConfig, SimConfig
-    from anyimagenav.sim.episodes import TaskSettings, generate_episodes, save_episodes
+    from anyimagenav.sim import (
+        ProceduralScene,
+        SensorConfig,
+        SimConfig,
+        TaskSettings,
+        generate_episodes,
+        save_episodes,
+    )
 
     if action_space not in ("discrete", "continuous"):
         raise ConfigError(f"action_space must be discrete or continuous, got {action_space!r}")
@@ -263,7 +263,7 @@ def generate_episode_set(
     sim_cfg = SimConfig(sensor=SensorConfig(**sensor_kw))
     scene_objs: list[Any]
     if scenes:
-        from anyimagenav.sim.scenes import scene_from_ref
+        from anyimagenav.sim import scene_from_ref
 
         scene_objs = [scene_from_ref({"kind": "file", "path": str(s)}) for s in scenes]
     else:

@@ -22,7 +22,7 @@ from anyimagenav.errors import ConfigError
 from anyimagenav.mapping.topdown import PALETTE, TopDownView, draw_axes
 from anyimagenav.sim.base import AgentBodyConfig
 from anyimagenav.sim.navigability import Navigability, navigability_for
-from anyimagenav.sim.scenes import Scene
+from anyimagenav.sim.scene import Scene
 from anyimagenav.types import Observation
 
 __all__ = [
@@ -177,9 +177,9 @@ def save_scene_pictures(
         Name -> path of every file written.
     """
     from anyimagenav.sim.base import SensorConfig, SimConfig
-    from anyimagenav.sim.episodes import generate_episodes
+    from anyimagenav.sim.episode_gen import generate_episodes
     from anyimagenav.sim.mesh_sim import MeshSimulator
-    from anyimagenav.sim.scenes import ProceduralScene
+    from anyimagenav.sim.procedural import ProceduralScene
 
     out = Path(out_dir)
     scene = ProceduralScene(seed)
