@@ -7,14 +7,13 @@ the one JSON(.gz) reader they share.
 
 from __future__ import annotations
 
-import gzip
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from anyimagenav.errors import ConfigError
+from anyimagenav.sim.episode_file import read_json_document
 
 __all__ = ["EpisodeSet", "read_json_file"]
 
@@ -41,16 +40,4 @@ def read_json_file(path: str | os.PathLike[str], *, what: str = "episode file") 
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"{what} {str(p)!r} does not exist")
-    raw = p.read_bytes()
-    try:
-        if raw[:2] == b"\x1f\x8b":
-            raw = gzip.decompress(raw)
-        text = raw.decode("utf-8")
-    except (OSError, EOFError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{what} {str(p)!r} is not readable gzip/UTF-8 JSON ({exc})") from exc
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ConfigError(
-            f"malformed {what} {str(p)!r}: {exc.msg} at line {exc.lineno} column {exc.colno}"
-        ) from exc
+    return read_json_document(p, what=what)

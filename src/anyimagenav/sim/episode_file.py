@@ -7,11 +7,13 @@ import dataclasses
 import gzip
 import json
 import os
+import zlib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from anyimagenav.errors import ConfigError
 from anyimagenav.sim.episode import (
@@ -161,6 +163,89 @@ def episode_to_dict(ep: ImageNavEpisode) -> dict[str, Any]:
     return out
 
 
+_MISSING = object()
+
+
+def _field(
+    d: dict[str, Any],
+    key: str,
+    convert: Any,
+    where: str,
+    prefix: str = "",
+    default: Any = _MISSING,
+) -> Any:
+    """``convert(d[key])``, with a :class:`ConfigError` naming the field on bad values."""
+    if key not in d or (d[key] is None and default is not _MISSING):
+        if default is _MISSING:
+            raise ConfigError(f"{where}: missing field '{prefix}{key}'")
+        return default
+    value = d[key]
+    try:
+        return convert(value)
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:
+        raise ConfigError(
+            f"{where}: field '{prefix}{key}' is malformed ({exc}); got {value!r}"
+        ) from exc
+
+
+def _number(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"expected a number, not {type(value).__name__}")
+    return float(value)
+
+
+def _count(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError("expected a whole number >= 1")
+    return int(value)
+
+
+def _vector(n: int) -> Any:
+    def convert(value: Any) -> NDArray[np.float64]:
+        if not isinstance(value, list) or len(value) != n:
+            raise ValueError(f"expected a list of {n} numbers")
+        return np.array([_number(v) for v in value], dtype=np.float64)
+
+    return convert
+
+
+def _matrix(rows: int, cols: int) -> Any:
+    row = _vector(cols)
+
+    def convert(value: Any) -> NDArray[np.float64]:
+        if not isinstance(value, list) or len(value) != rows:
+            raise ValueError(f"expected {rows} rows of {cols} numbers")
+        return np.stack([row(r) for r in value])
+
+    return convert
+
+
+def read_json_document(path: str | os.PathLike[str], *, what: str = "episode file") -> Any:
+    """Read a ``.json`` or gzip-compressed ``.json.gz`` file (detected by its magic bytes).
+
+    Raises:
+        FileNotFoundError: No such file.
+        ConfigError: Truncated or corrupt gzip, bytes that are not UTF-8, or malformed
+            JSON; the message names the file (and the line for JSON errors).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{what} {str(p)!r} does not exist")
+    raw = p.read_bytes()
+    try:
+        if raw[:2] == b"\x1f\x8b":
+            raw = gzip.decompress(raw)
+        text = raw.decode("utf-8")
+    except (OSError, EOFError, zlib.error, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{what} {str(p)!r} is not readable gzip/UTF-8 JSON ({exc})") from exc
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(
+            f"malformed {what} {str(p)!r}: {exc.msg} at line {exc.lineno} column {exc.colno}"
+        ) from exc
+
+
 def episode_from_dict(d: Any, where: str = "episode") -> ImageNavEpisode:
     """The episode of one JSON object of the file (the inverse of :func:`episode_to_dict`).
 
@@ -192,22 +277,30 @@ def episode_from_dict(d: Any, where: str = "episode") -> ImageNavEpisode:
     except (KeyError, TypeError, ValueError) as exc:
         raise ConfigError(f"{where}: bad goal_camera {cam!r}") from exc
     s = d.get("settings") or {}
+    if not isinstance(s, dict):
+        raise ConfigError(f"{where}: field 'settings' must be a JSON object, got {s!r}")
+    info = d.get("info") or {}
+    if not isinstance(info, dict):
+        raise ConfigError(f"{where}: field 'info' must be a JSON object, got {info!r}")
     settings = TaskSettings(
         task=task,
-        success_distance_m=float(s.get("success_distance_m", 1.0)),
-        max_steps=int(s.get("max_steps", 1000 if task == "instance_imagenav" else 500)),
+        success_distance_m=_field(s, "success_distance_m", _number, where, "settings.", 1.0),
+        max_steps=_field(
+            s, "max_steps", _count, where, "settings.", 1000 if task == "instance_imagenav" else 500
+        ),
     )
+    geodesic = _field(d, "geodesic_distance_m", _number, where)
     common: dict[str, Any] = {
         "episode_id": str(d["episode_id"]),
-        "scene": SceneRef.from_dict(d["scene"]),
-        "start_xyz": np.asarray(d["start_xyz"], dtype=np.float64),
-        "start_yaw_rad": d["start_yaw_rad"],
-        "goal_world_from_cam": np.asarray(d["goal_world_from_cam"], dtype=np.float64),
+        "scene": _field(d, "scene", SceneRef.from_dict, where),
+        "start_xyz": _field(d, "start_xyz", _vector(3), where),
+        "start_yaw_rad": _field(d, "start_yaw_rad", _number, where),
+        "goal_world_from_cam": _field(d, "goal_world_from_cam", _matrix(4, 4), where),
         "goal_intrinsics": intr,
-        "geodesic_distance_m": float(d["geodesic_distance_m"]),
-        "difficulty": str(d.get("difficulty", difficulty_of(float(d["geodesic_distance_m"])))),
+        "geodesic_distance_m": geodesic,
+        "difficulty": str(d.get("difficulty", difficulty_of(geodesic))),
         "settings": settings,
-        "info": dict(d.get("info") or {}),
+        "info": dict(info),
     }
     photo = d.get("goal_image_path")
     if photo is not None:
@@ -264,11 +357,7 @@ def load_episodes(path: str | os.PathLike[str]) -> list[ImageNavEpisode]:
         FileNotFoundError: No such file.
     """
     p = Path(path)
-    with open_text(p, "r") as fh:
-        try:
-            doc = json.load(fh)
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{p}: not valid JSON ({exc})") from exc
+    doc = read_json_document(p)
     if not isinstance(doc, dict) or doc.get("format") != EPISODE_FORMAT:
         raise ConfigError(
             f"{p}: not an anyimagenav episode file (for habitat-lab files use read_habitat_episodes)"

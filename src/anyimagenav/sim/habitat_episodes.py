@@ -33,7 +33,7 @@ from anyimagenav.sim.episode import (
     TaskSettings,
     difficulty_of,
 )
-from anyimagenav.sim.episode_file import open_text
+from anyimagenav.sim.episode_file import read_json_document
 from anyimagenav.sim.scene import SceneRef
 from anyimagenav.types import CameraIntrinsics
 
@@ -140,11 +140,7 @@ def read_habitat_episodes(
         DegenerateInputError: Non-finite positions or rotations.
     """
     p = Path(path)
-    with open_text(p, "r") as fh:
-        try:
-            doc = json.load(fh)
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"{p}: not valid JSON ({exc})") from exc
+    doc = read_json_document(p, what="habitat episode file")
     goals: dict[str, Any] = {}
     if isinstance(doc, list):
         raw = doc
@@ -184,7 +180,7 @@ def read_habitat_episodes(
             raise ConfigError(f"{where}: missing field {exc}") from exc
         except DegenerateInputError as exc:
             raise DegenerateInputError(f"{where}: {exc}") from exc
-        except (ConfigError, ShapeError, TypeError, ValueError, IndexError) as exc:
+        except (ConfigError, ShapeError, TypeError, ValueError, IndexError, AttributeError) as exc:
             raise ConfigError(f"{where}: {exc}") from exc
     return out
 

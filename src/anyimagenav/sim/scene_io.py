@@ -179,6 +179,18 @@ def _load_uncached(
         f = np.asarray(mesh.triangles, dtype=np.int64)
         if f.shape[0] == 0:
             continue
+        if f.min() < 0 or f.max() >= v.shape[0]:
+            bad = int(f.max()) if f.max() >= v.shape[0] else int(f.min())
+            raise DegenerateInputError(
+                f"load_scene: {p} has a face that indexes vertex {bad}, but the mesh has "
+                f"{v.shape[0]} vertices (a corrupt or truncated file)"
+            )
+        if not np.isfinite(v).all():
+            rows = np.flatnonzero(~np.isfinite(v).all(axis=1))
+            raise DegenerateInputError(
+                f"load_scene: {p} has {rows.size} vertices with NaN or infinite coordinates "
+                f"(the first is vertex {int(rows[0])}); repair or re-export the mesh"
+            )
         n = f.shape[0]
         tuv = np.array(mesh.triangle_uvs, dtype=np.float32)
         if suffix != ".ply" and tuv.size:
