@@ -121,6 +121,8 @@ class KnownCameras(torch.nn.Module):
         world[:3, 3] = [0.5, -1.0, 2.0]
         ext = np.stack([np.linalg.inv(world @ self.gt[i])[:3] for i in ids])  # camera-from-world
         K = np.stack([self.intr[i].scaled(w, h).K for i in ids])
+        if not kw.get("use_ray_pose", False):
+            K[:, :2, 2] -= 0.5  # the camera decoder's convention: pixel j at u = j
         out.extrinsics = torch.tensor(ext[None], dtype=torch.float32)
         out.intrinsics = torch.tensor(K[None], dtype=torch.float32)
         return out

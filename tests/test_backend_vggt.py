@@ -224,8 +224,12 @@ def test_round_trip_recovers_relative_poses_and_intrinsics(n):
     np.testing.assert_allclose(pred.world_from_cam[0], np.eye(4), atol=1e-12)
     for got, want in zip(pred.intrinsics, intr):
         assert (got.width, got.height) == (80, 60)
+        # Upstream's principal point (W'/2, H'/2) = (28, 21) at the 56 x 42 input has pixel j
+        # at u = j: (28.5, 21.5) in ours, (28.5 * 80 / 56, 21.5 * 60 / 42) on the camera.
         np.testing.assert_allclose(
-            [got.fx, got.fy, got.cx, got.cy], [want.fx, want.fy, 40, 30], rtol=1e-5
+            [got.fx, got.fy, got.cx, got.cy],
+            [want.fx, want.fy, 28.5 * 80 / 56, 21.5 * 60 / 42],
+            rtol=1e-5,
         )
     assert pred.frame == "view0"
     assert pred.depth.shape == (n, 60, 80) and pred.depth.dtype == np.float32
@@ -368,10 +372,10 @@ def test_passes_the_conformance_check():
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
+from anyimagenav.backends._multiview import plan_chunks  # noqa: E402
 from anyimagenav.backends._torch import (  # noqa: E402
     fit_to_multiple,
     orthonormalize_poses,
-    plan_chunks,
     reanchor_to_view0,
     world_from_cam_from_extrinsics,
 )

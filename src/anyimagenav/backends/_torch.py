@@ -1,4 +1,9 @@
-"""Torch plumbing shared by the neural adapters (internal).
+"""Torch helpers shared by the neural adapters (internal).
+
+Devices and dtypes, input sizes and image batches, pose and intrinsics
+conversions, attention capture and RobustVGGT's cross-view scores. The
+adapter base classes that use them live in :mod:`anyimagenav.backends._adapter`,
+the multi-view chunking and assembling in :mod:`anyimagenav.backends._multiview`.
 
 Nothing here imports torch at module import: every function that needs it
 receives the module (``torch``), obtained by the caller through
@@ -16,38 +21,30 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from anyimagenav.backends.base import FeatureMap, GeometryView, MultiViewPrediction
+from anyimagenav.backends.base import GeometryView
 from anyimagenav.errors import BackendError, ConfigError, ShapeError
 from anyimagenav.types import CameraIntrinsics
 
 __all__ = [
+    "DTYPES",
     "IMAGENET_MEAN",
     "IMAGENET_STD",
     "QKCapture",
-    "RawMultiView",
-    "TorchFeatureAdapter",
-    "TorchGeometryAdapter",
     "capture_output",
-    "check_common_options",
     "check_dtype_name",
-    "check_feature_options",
     "check_rgb",
     "check_views",
-    "config_with_options",
-    "finish_prediction",
     "fit_patch_grid",
     "fit_to_multiple",
+    "float32_modules",
     "images_to_tensor",
     "intrinsics_from_K",
-    "merge_chunks",
     "orthonormalize_poses",
-    "plan_chunks",
     "reanchor_to_view0",
     "recover_intrinsics_from_points",
     "reference_attention_scores",
@@ -61,7 +58,8 @@ __all__ = [
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
 
-_DTYPES = ("float32", "float16", "bfloat16")
+DTYPES: tuple[str, ...] = ("float32", "float16", "bfloat16")
+"""Names accepted by the adapters' ``dtype`` option (autocast dtypes; float32 = off)."""
 
 
 # ---------------------------------------------------------------- devices ---
@@ -80,15 +78,15 @@ def resolve_device(torch: Any, device: str) -> Any:
 
 def resolve_dtype(torch: Any, dtype: str) -> Any:
     """Map ``"float32" | "float16" | "bfloat16"`` to the torch dtype."""
-    if dtype not in _DTYPES:
-        raise ConfigError(f"dtype must be one of {_DTYPES}, got {dtype!r}")
+    if dtype not in DTYPES:
+        raise ConfigError(f"dtype must be one of {DTYPES}, got {dtype!r}")
     return getattr(torch, dtype)
 
 
 def check_dtype_name(dtype: str) -> None:
     """Raise ConfigError unless ``dtype`` is a supported name (for config checks)."""
-    if dtype not in _DTYPES:
-        raise ConfigError(f"dtype must be one of {_DTYPES}, got {dtype!r}")
+    if dtype not in DTYPES:
+        raise ConfigError(f"dtype must be one of {DTYPES}, got {dtype!r}")
 
 
 def to_numpy(tensor: Any) -> NDArray[Any]:
@@ -177,13 +175,14 @@ def images_to_tensor(
     mean: Sequence[float] | None = None,
     std: Sequence[float] | None = None,
     crop_wh: tuple[int, int] | None = None,
+    crop_xy: tuple[int, int] = (0, 0),
 ) -> Any:
     """Stack uint8 (H, W, 3) images into a float32 (N, 3, H', W') tensor.
 
     Pixels go to [0, 1], are resampled to ``size_wh`` (antialiased bilinear,
     ``align_corners=False``, which matches the pixel-centre convention), then
-    optionally cropped to ``crop_wh`` (top-left anchored) and normalised with
-    ``(x - mean) / std``.
+    optionally cropped to the ``crop_wh`` window whose top-left pixel is
+    ``crop_xy`` (in resampled pixels) and normalised with ``(x - mean) / std``.
     """
     f = torch.nn.functional
     out = []
@@ -195,7 +194,8 @@ def images_to_tensor(
         out.append(x)
     batch = torch.cat(out, dim=0).clamp_(0.0, 1.0)
     if crop_wh is not None:
-        batch = batch[..., : crop_wh[1], : crop_wh[0]]
+        x0, y0 = crop_xy
+        batch = batch[..., y0 : y0 + crop_wh[1], x0 : x0 + crop_wh[0]]
     if mean is not None and std is not None:
         m = torch.tensor(list(mean), dtype=batch.dtype).view(1, 3, 1, 1)
         s = torch.tensor(list(std), dtype=batch.dtype).view(1, 3, 1, 1)
@@ -475,378 +475,48 @@ def reference_feature_scores(torch: Any, tokens: Any) -> NDArray[np.float64]:
     return np.asarray(scores, dtype=np.float64)
 
 
-# -------------------------------------------------------------- chunking ---
+@contextmanager
+def float32_modules(torch: Any, modules: Sequence[Any], device_type: str) -> Iterator[None]:
+    """Run ``modules`` in float32 with autocast off, whatever the surrounding autocast.
 
-
-@dataclass
-class RawMultiView:
-    """One model run over a set of views, already in our conventions (internal).
-
-    Poses are ``world_from_cam`` re-anchored to the run's first view (which is
-    always the global view 0), intrinsics are 3x3 at the model input size.
+    Upstream VGGT and Pi3 turn autocast off around their prediction heads
+    with ``torch.cuda.amp.autocast(enabled=False)`` / ``device_type="cuda"``,
+    which does nothing on the CPU: under CPU autocast their heads ran in
+    bfloat16 (Pi3's camera head then fails in ``lu_cpu``). This does the same
+    on every device: a forward pre-hook casts the module's floating-point
+    tensor inputs to float32 and enters ``torch.autocast(device_type,
+    enabled=False)``; the forward hook leaves it. The hooks are removed on exit.
     """
 
-    world_from_cam: NDArray[np.float64]
-    K: NDArray[np.float64]
-    depth: NDArray[np.float32] | None = None
-    confidence: NDArray[np.float32] | None = None
-    attention: NDArray[np.float64] | None = None
-    feature: NDArray[np.float64] | None = None
-    extras: dict[str, object] = field(default_factory=dict)
+    def to_float(obj: Any) -> Any:
+        if isinstance(obj, torch.Tensor):
+            return obj.float() if obj.is_floating_point() else obj
+        if isinstance(obj, (list, tuple)):
+            return type(obj)(to_float(o) for o in obj)
+        if isinstance(obj, dict):
+            return {k: to_float(v) for k, v in obj.items()}
+        return obj
 
+    contexts: list[Any] = []
 
-def plan_chunks(n_views: int, max_frames: int | None) -> list[list[int]]:
-    """Split views 1..N-1 into runs of at most ``max_frames`` views, each led by view 0.
+    def enter(_module: Any, args: Any, kwargs: Any) -> tuple[Any, Any]:
+        ctx = torch.autocast(device_type=device_type, enabled=False)
+        ctx.__enter__()
+        contexts.append(ctx)
+        return to_float(args), to_float(kwargs)
 
-    Every run carries the reference view 0 so all runs share its frame; runs
-    are as equal in size as possible (attention mass depends on how many
-    views compete for it).
-    """
-    if max_frames is None or n_views <= max_frames:
-        return [list(range(n_views))]
-    if max_frames < 2:
-        raise ConfigError(
-            f"max_frames must be >= 2 to chunk (view 0 + one other), got {max_frames}"
-        )
-    others = list(range(1, n_views))
-    n_chunks = math.ceil(len(others) / (max_frames - 1))
-    base, extra = divmod(len(others), n_chunks)
-    chunks, start = [], 0
-    for c in range(n_chunks):
-        size = base + (1 if c < extra else 0)
-        chunks.append([0, *others[start : start + size]])
-        start += size
-    return chunks
+    def leave(_module: Any, _args: Any, _output: Any) -> None:
+        if contexts:
+            contexts.pop().__exit__(None, None, None)
 
-
-def merge_chunks(
-    n_views: int, chunks: Sequence[list[int]], results: Sequence[RawMultiView]
-) -> tuple[RawMultiView, list[float]]:
-    """Merge per-chunk runs into one, putting every run at the first run's scale.
-
-    Each run is anchored at view 0 but has its own arbitrary scale; the scale
-    of run ``c`` is fixed by the median ratio of view 0's predicted depth in
-    run 0 and run ``c`` (view 0 is in every run). Without depth, scale 1.
-
-    Returns:
-        The merged result and the scale applied to each run.
-    """
-    if len(results) == 1:
-        return results[0], [1.0]
-    first = results[0]
-    poses = np.tile(np.eye(4), (n_views, 1, 1))
-    K = np.tile(np.eye(3), (n_views, 1, 1))
-    has_depth = all(r.depth is not None for r in results)
-    has_conf = all(r.confidence is not None for r in results)
-    depth = (
-        np.zeros((n_views, *first.depth.shape[1:]), np.float32)
-        if has_depth and first.depth is not None
-        else None
-    )
-    conf = (
-        np.zeros((n_views, *first.confidence.shape[1:]), np.float32)
-        if has_conf and first.confidence is not None
-        else None
-    )
-    att = np.zeros(n_views) if all(r.attention is not None for r in results) else None
-    feat = np.zeros(n_views) if all(r.feature is not None for r in results) else None
-    scales: list[float] = []
-    for idx, res in zip(chunks, results):
-        scale = 1.0
-        if depth is not None and res.depth is not None and first.depth is not None:
-            d0, dc = first.depth[0], res.depth[0]
-            ok = (d0 > 0) & (dc > 0) & np.isfinite(d0) & np.isfinite(dc)
-            if ok.any():
-                scale = float(np.median(d0[ok] / dc[ok]))
-        scales.append(scale)
-        for local, view in enumerate(idx):
-            if view == 0 and res is not first:
-                continue
-            p = res.world_from_cam[local].copy()
-            p[:3, 3] *= scale
-            poses[view] = p
-            K[view] = res.K[local]
-            if depth is not None and res.depth is not None:
-                depth[view] = res.depth[local] * scale
-            if conf is not None and res.confidence is not None:
-                conf[view] = res.confidence[local]
-            if att is not None and res.attention is not None:
-                att[view] = res.attention[local]
-            if feat is not None and res.feature is not None:
-                feat[view] = res.feature[local]
-    merged = RawMultiView(
-        world_from_cam=poses,
-        K=K,
-        depth=depth,
-        confidence=conf,
-        attention=att,
-        feature=feat,
-        extras={"chunks": [list(c) for c in chunks], "chunk_scales": scales},
-    )
-    return merged, scales
-
-
-# ------------------------------------------------------------ assembling ---
-
-
-def _check_finite_output(name: str, arr: NDArray[Any] | None) -> None:
-    if arr is not None and not np.all(np.isfinite(arr)):
-        raise BackendError(f"model returned non-finite values (NaN or inf) in {name}")
-
-
-def finish_prediction(
-    torch: Any,
-    raw: RawMultiView,
-    views: Sequence[GeometryView],
-    model_wh: tuple[int, int],
-    extras: dict[str, object],
-) -> MultiViewPrediction:
-    """Turn a merged raw run into a validated :class:`MultiViewPrediction`.
-
-    Checks finiteness (NaN from the model -> BackendError), re-anchors to
-    view 0, projects rotations onto SO(3) (fp16 output is slightly non-rigid),
-    rescales intrinsics from the model input size to each view's size, and
-    resamples depth/confidence to the input size when all views share one.
-    """
-    n = len(views)
-    for name in ("world_from_cam", "K", "depth", "confidence", "attention", "feature"):
-        _check_finite_output(name, getattr(raw, name))
-    if raw.world_from_cam.shape != (n, 4, 4):
-        raise BackendError(
-            f"model returned poses of shape {raw.world_from_cam.shape}, expected ({n}, 4, 4)"
-        )
-    poses, change = orthonormalize_poses(raw.world_from_cam)
-    poses = reanchor_to_view0(poses)
-    intr = tuple(
-        intrinsics_from_K(raw.K[i], model_wh, (v.rgb.shape[1], v.rgb.shape[0]))
-        for i, v in enumerate(views)
-    )
-    sizes = {(v.rgb.shape[1], v.rgb.shape[0]) for v in views}
-    depth, conf = raw.depth, raw.confidence
-    depth_wh = model_wh
-    if len(sizes) == 1 and depth is not None:
-        target = next(iter(sizes))
-        if target != (depth.shape[2], depth.shape[1]):
-            depth = _resize_maps(torch, depth, target)
-            conf = None if conf is None else _resize_maps(torch, conf, target)
-        depth_wh = target
-    out_extras: dict[str, object] = dict(raw.extras)
-    out_extras.update(extras)
-    out_extras["model_input_size"] = model_wh
-    out_extras["depth_image_size"] = depth_wh
-    out_extras["rotation_repair"] = change
-    return MultiViewPrediction(
-        world_from_cam=poses,
-        intrinsics=intr,
-        frame="view0",
-        pose_valid=np.ones(n, bool),
-        depth=None if depth is None else np.ascontiguousarray(depth, dtype=np.float32),
-        depth_confidence=None if conf is None else np.ascontiguousarray(conf, dtype=np.float32),
-        attention_scores=raw.attention,
-        feature_scores=raw.feature,
-        extras=out_extras,
-    )
-
-
-def _resize_maps(torch: Any, maps: NDArray[Any], target_wh: tuple[int, int]) -> NDArray[np.float32]:
-    t = torch.from_numpy(np.ascontiguousarray(maps, dtype=np.float32))[:, None]
-    t = torch.nn.functional.interpolate(
-        t, size=(target_wh[1], target_wh[0]), mode="bilinear", align_corners=False
-    )
-    return np.asarray(t[:, 0].numpy(), dtype=np.float32)
-
-
-# ------------------------------------------------------- adapter skeleton ---
-
-
-class TorchGeometryAdapter:
-    """Shared ``infer`` of the neural geometry adapters (internal).
-
-    Subclasses set ``name``, ``patch_size``, ``_mean``/``_std`` (None when the
-    model normalises inside) and implement :meth:`_run` for one chunk.
-    """
-
-    name: str = "neural-geometry"
-    patch_size: int = 14
-    _mean: tuple[float, float, float] | None = None
-    _std: tuple[float, float, float] | None = None
-
-    def __init__(
-        self,
-        torch: Any,
-        model: Any,
-        *,
-        device: str,
-        dtype: str,
-        resolution: int | None,
-        max_pixels: int | None,
-        max_frames: int | None,
-    ) -> None:
-        self._torch = torch
-        self._device = resolve_device(torch, device)
-        self._dtype = resolve_dtype(torch, dtype)
-        self._resolution = resolution
-        self._max_pixels = max_pixels
-        self._max_frames = max_frames
-        if not isinstance(model, torch.nn.Module):
-            raise ConfigError(f"model must be a torch.nn.Module, got {type(model).__name__}")
-        self.model = model.to(self._device).eval()
-
-    def model_input_size(self, views: Sequence[GeometryView]) -> tuple[int, int]:
-        """(W', H') every view is resampled to: from view 0's size and the options."""
-        h0, w0 = views[0].rgb.shape[:2]
-        if self._resolution is None and self._max_pixels is None:
-            sizes = {(v.rgb.shape[1], v.rgb.shape[0]) for v in views}
-            if len(sizes) > 1:
-                raise ShapeError(
-                    "views", "one image size for all views when resolution is None", sorted(sizes)
-                )
-        return fit_to_multiple(
-            w0,
-            h0,
-            multiple=self.patch_size,
-            long_side=self._resolution,
-            max_pixels=self._max_pixels,
-        )
-
-    def infer(self, views: Sequence[GeometryView]) -> MultiViewPrediction:
-        """Register ``views`` jointly; view 0 is the reference (see the class docstring)."""
-        torch = self._torch
-        checked = check_views(views)
-        model_wh = self.model_input_size(checked)
-        images = images_to_tensor(
-            torch, [v.rgb for v in checked], model_wh, mean=self._mean, std=self._std
-        )
-        chunks = plan_chunks(len(checked), self._max_frames)
-        results = []
-        autocast = torch.autocast(
-            device_type=self._device.type,
-            dtype=self._dtype,
-            enabled=self._dtype != torch.float32,
-        )
-        with torch.inference_mode(), autocast:
-            for idx in chunks:
-                raw = self._run(images[idx].to(self._device))
-                for name in ("world_from_cam", "K", "depth", "confidence", "attention", "feature"):
-                    _check_finite_output(name, getattr(raw, name))
-                if raw.world_from_cam.shape != (len(idx), 4, 4):
-                    raise BackendError(
-                        f"model returned poses of shape {raw.world_from_cam.shape}, "
-                        f"expected ({len(idx)}, 4, 4)"
-                    )
-                # Each run shares view 0's frame (merge_chunks relies on it).
-                raw.world_from_cam = reanchor_to_view0(orthonormalize_poses(raw.world_from_cam)[0])
-                results.append(raw)
-        merged, _ = merge_chunks(len(checked), chunks, results)
-        return finish_prediction(torch, merged, checked, model_wh, {"backend": self.name})
-
-    def _run(self, images: Any) -> RawMultiView:
-        """Run the model on (S, 3, H, W) images (float32, on the device)."""
-        raise NotImplementedError
-
-
-def config_with_options(default: Any, config: Any, options: dict[str, object]) -> Any:
-    """``dataclasses.replace(config or default, **options)``, ConfigError on unknown names."""
-    import dataclasses
-
-    base = default if config is None else config
-    if not isinstance(base, type(default)):
-        raise ConfigError(f"config must be a {type(default).__name__}, got {type(base).__name__}")
-    if not options:
-        return base
-    names = {f.name for f in dataclasses.fields(base)}
-    unknown = sorted(set(options) - names)
-    if unknown:
-        raise ConfigError(
-            f"unknown option(s) {unknown} for {type(default).__name__}; valid: {sorted(names)}"
-        )
-    return dataclasses.replace(base, **options)
-
-
-def check_common_options(
-    *,
-    dtype: str,
-    resolution: int | None,
-    max_pixels: int | None,
-    max_frames: int | None,
-    multiple: int,
-) -> None:
-    """Shared ``__post_init__`` checks of the geometry adapter configs."""
-    check_dtype_name(dtype)
-    if resolution is not None and (resolution < multiple or resolution % multiple):
-        raise ConfigError(
-            f"resolution must be a positive multiple of {multiple} (or None), got {resolution}"
-        )
-    if max_pixels is not None and max_pixels < multiple * multiple:
-        raise ConfigError(f"max_pixels must be >= {multiple * multiple}, got {max_pixels}")
-    if max_frames is not None and max_frames < 2:
-        raise ConfigError(f"max_frames must be >= 2 (or None for no budget), got {max_frames}")
-
-
-class TorchFeatureAdapter:
-    """Shared ``extract`` of the neural feature adapters (internal).
-
-    The image is rescaled by one factor (``resolution`` = longer side, or kept),
-    cropped to whole patches at its right/bottom edge, normalised, and passed
-    to :meth:`_features`, which returns the ``(h, w, d)`` patch grid.
-    ``FeatureMap.stride_px`` is the patch size in *input* pixels.
-    """
-
-    name: str = "neural-features"
-    patch_size: int = 16
-    _mean: tuple[float, float, float] = IMAGENET_MEAN
-    _std: tuple[float, float, float] = IMAGENET_STD
-
-    def __init__(
-        self, torch: Any, model: Any, *, device: str, dtype: str, resolution: int | None
-    ) -> None:
-        self._torch = torch
-        self._device = resolve_device(torch, device)
-        self._dtype = resolve_dtype(torch, dtype)
-        self._resolution = resolution
-        if not isinstance(model, torch.nn.Module):
-            raise ConfigError(f"model must be a torch.nn.Module, got {type(model).__name__}")
-        self.model = model.to(self._device).eval()
-
-    def extract(self, rgb: NDArray[np.uint8]) -> FeatureMap:
-        """Dense features of an (H, W, 3) uint8 image.
-
-        Raises:
-            ShapeError: Not an (H, W, 3) uint8 array, or too small for one patch.
-            BackendError: The model returned NaN/inf or an unexpected grid.
-        """
-        torch = self._torch
-        img = check_rgb("rgb", rgb)
-        h0, w0 = img.shape[:2]
-        p = self.patch_size
-        _, w, h = fit_patch_grid(w0, h0, patch=p, long_side=self._resolution)
-        gw, gh = w // p, h // p
-        x = images_to_tensor(
-            torch, [img], (w, h), mean=self._mean, std=self._std, crop_wh=(gw * p, gh * p)
-        )
-        autocast = torch.autocast(
-            device_type=self._device.type, dtype=self._dtype, enabled=self._dtype != torch.float32
-        )
-        with torch.inference_mode(), autocast:
-            feats = self._features(x.to(self._device), gh, gw)
-        arr = np.ascontiguousarray(feats.detach().float().cpu().numpy(), dtype=np.float32)
-        if arr.ndim != 3 or arr.shape[:2] != (gh, gw):
-            raise BackendError(
-                f"model returned a feature grid of shape {arr.shape}, expected ({gh}, {gw}, d)"
-            )
-        if not np.all(np.isfinite(arr)):
-            raise BackendError("model returned non-finite features (NaN or inf)")
-        return FeatureMap(features=arr, stride_px=p * w0 / w, image_size=(w0, h0))
-
-    def _features(self, x: Any, gh: int, gw: int) -> Any:
-        """(1, 3, gh * p, gw * p) normalised image -> (gh, gw, d) tensor."""
-        raise NotImplementedError
-
-
-def check_feature_options(*, dtype: str, resolution: int | None) -> None:
-    """Shared ``__post_init__`` checks of the feature adapter configs."""
-    check_dtype_name(dtype)
-    if resolution is not None and resolution < 1:
-        raise ConfigError(
-            f"resolution must be a positive longer-side length (or None), got {resolution}"
-        )
+    handles = []
+    for m in modules:
+        handles.append(m.register_forward_pre_hook(enter, with_kwargs=True))
+        handles.append(m.register_forward_hook(leave))
+    try:
+        yield
+    finally:
+        for h in handles:
+            h.remove()
+        while contexts:  # a head that raised never reached its forward hook
+            contexts.pop().__exit__(None, None, None)

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from anyimagenav._optional import require
-from anyimagenav.backends._torch import (
+from anyimagenav.backends._adapter import (
     TorchFeatureAdapter,
     check_feature_options,
     config_with_options,

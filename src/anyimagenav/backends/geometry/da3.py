@@ -11,6 +11,17 @@ adapter relies on (read in the installed ``depth_anything_3`` 0.1.1):
   ``depth (B, N, H, W)``, ``depth_conf (B, N, H, W)``, ``extrinsics (B, N, 3, 4)``
   **camera-from-world** (its docstrings say 4x4; they are 3x4) and
   ``intrinsics (B, N, 3, 3)`` at the input size.
+- The camera-decoder path decodes ``cx = W/2, cy = H/2``
+  (``model/utils/transform.py``, as VGGT's, where pixel ``j`` is at ``u = j``):
+  the adapter adds half a pixel to put it in the library's convention (pixel
+  centres at ``j + 0.5``). The ray-pose path (``use_ray_pose=True``) is already
+  in the library's convention and is passed through.
+- Its heads run under ``torch.autocast(device_type=x.device.type,
+  enabled=False)``: float32 on every device already.
+- The ``depth_anything_3.api.DepthAnything3`` wrapper imports its export and
+  alignment code at import time and needs more than the ``da3`` extra (see
+  ``docs/backends.md``); the adapter never imports it, builds only the
+  network (``DepthAnything3Net``), and accepts a wrapper the caller built.
 - The pose frame is the reference view's, chosen by ``ref_view_strategy``;
   this adapter passes ``"first"`` so view 0 is the reference and views keep
   their order (other strategies reorder views inside the backbone), then
@@ -26,83 +37,74 @@ adapter relies on (read in the installed ``depth_anything_3`` 0.1.1):
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from anyimagenav._optional import require
+from anyimagenav.backends._adapter import TorchGeometryAdapter, TorchGeometryConfig
+from anyimagenav.backends._multiview import RawMultiView
 from anyimagenav.backends._torch import (
     IMAGENET_MEAN,
     IMAGENET_STD,
     QKCapture,
-    RawMultiView,
-    TorchGeometryAdapter,
     capture_output,
-    check_common_options,
-    config_with_options,
     reference_attention_scores,
     reference_feature_scores,
     to_numpy,
     world_from_cam_from_extrinsics,
 )
-from anyimagenav.backends.weights import load_weights
 from anyimagenav.errors import BackendError, ConfigError, format_choices
 
-__all__ = ["DepthAnything3Config", "DepthAnything3Geometry"]
+__all__ = ["WRAPPER_REQUIREMENTS", "DepthAnything3Config", "DepthAnything3Geometry"]
+
+WRAPPER_REQUIREMENTS: tuple[str, ...] = (
+    "pillow",
+    "huggingface-hub",
+    "opencv-python",
+    "imageio",
+    "matplotlib",
+    "tqdm",
+    "scipy",
+    "torchvision",
+    "trimesh",
+    "moviepy==1.0.3",
+    "pycolmap",
+    "evo",
+    "plyfile",
+)
+"""What importing ``depth_anything_3.api`` needs beyond the ``da3`` extra (read in 0.1.1)."""
 
 
 @dataclass(frozen=True, slots=True)
-class DepthAnything3Config:
-    """Options of :class:`DepthAnything3Geometry`."""
+class DepthAnything3Config(TorchGeometryConfig):
+    """Options of :class:`DepthAnything3Geometry` (the shared ones: :class:`TorchGeometryConfig`)."""
 
-    device: str = "cpu"
-    """Torch device string."""
-    dtype: str = "float32"
-    """Autocast dtype: ``"float32"`` (off), ``"float16"`` or ``"bfloat16"``."""
-    model_name: str = "da3-large"
-    """Preset in ``depth_anything_3.registry.MODEL_REGISTRY`` to build (``da3-small/base/large/giant``)."""
     resolution: int | None = 504
     """Longer image side fed to the model (a multiple of 14; upstream's ``process_res``). None: as given."""
-    max_frames: int | None = 32
-    """Frame budget per forward pass; more views run in chunks that all include view 0. None: no budget."""
+    model_name: str = "da3-large"
+    """Preset in ``depth_anything_3.registry.MODEL_REGISTRY`` to build (``da3-small/base/large/giant``);
+    ``model_options`` are merged into its config (nested mapping, e.g. ``{"net": {"out_layers": [...]}}``)."""
     use_ray_pose: bool = False
     """Poses from the ray head instead of the camera decoder (upstream option)."""
     allow_random_weights: bool = False
     """Build ``model_name`` with random weights when no ``weights_path`` is given (tests, benchmarks)."""
-    weights_sha256: str | None = None
-    """Expected SHA-256 of the weights file, verified before loading."""
 
     def __post_init__(self) -> None:
-        check_common_options(
-            dtype=self.dtype,
-            resolution=self.resolution,
-            max_pixels=None,
-            max_frames=self.max_frames,
-            multiple=14,
-        )
+        TorchGeometryConfig.__post_init__(self)
         if not self.model_name:
             raise ConfigError("model_name must be a non-empty preset name")
 
 
-def _build_net(name: str) -> Any:
-    cfg_mod = require("depth_anything_3.cfg", extra="da3", purpose="Building Depth-Anything-3")
-    reg = require("depth_anything_3.registry", extra="da3", purpose="Building Depth-Anything-3")
-    if name not in reg.MODEL_REGISTRY:
-        raise ConfigError(
-            f"unknown Depth-Anything-3 preset {name!r}; available: "
-            f"{format_choices(list(reg.MODEL_REGISTRY))}"
-        )
-    return cfg_mod.create_object(cfg_mod.load_config(reg.MODEL_REGISTRY[name]))
-
-
-class DepthAnything3Geometry(TorchGeometryAdapter):
+class DepthAnything3Geometry(TorchGeometryAdapter[DepthAnything3Config]):
     """Depth-Anything-3 multi-view poses and depth, re-anchored to view 0, with scores.
 
     Give a built ``model`` (a ``DepthAnything3Net``, or the
-    ``depth_anything_3.api.DepthAnything3`` wrapper, whose ``.model`` is used),
-    or ``weights_path`` (a local ``model.safetensors`` of the ``model_name``
-    preset; nothing is downloaded), or neither with
+    ``depth_anything_3.api.DepthAnything3`` wrapper, whose ``.model`` is used;
+    importing the wrapper needs :data:`WRAPPER_REQUIREMENTS` on top of the
+    ``da3`` extra), or ``weights_path`` (a local ``model.safetensors`` of the
+    ``model_name`` preset, e.g. ``model_name="da3-small"`` for a small
+    checkpoint; nothing is downloaded), or neither with
     ``allow_random_weights=True`` (random weights: for tests and timing only).
 
     Args:
@@ -117,38 +119,58 @@ class DepthAnything3Geometry(TorchGeometryAdapter):
     """
 
     name = "da3"
+    model_label = "Depth-Anything-3"
+    extra = "da3"
+    size_options = "model_name / model_options"
     _mean = IMAGENET_MEAN
     _std = IMAGENET_STD
 
-    def __init__(
-        self,
-        model: Any = None,
-        *,
-        weights_path: str | Path | None = None,
-        config: DepthAnything3Config | None = None,
-        **options: Any,
-    ) -> None:
-        cfg: DepthAnything3Config = config_with_options(DepthAnything3Config(), config, options)
-        torch = require("torch", extra="da3", purpose="The Depth-Anything-3 geometry backend")
-        if model is not None and weights_path is not None:
-            raise ConfigError("pass either `model` or `weights_path`, not both")
-        if model is None:
-            if weights_path is None and not cfg.allow_random_weights:
-                raise ConfigError(
-                    "DepthAnything3Geometry needs `model` or `weights_path` (a local "
-                    "model.safetensors of the preset; nothing is downloaded), or "
-                    "allow_random_weights=True for tests"
-                )
-            model = _build_net(cfg.model_name)
-            if weights_path is not None:
-                state = load_weights(weights_path, sha256=cfg.weights_sha256)
-                # Hub checkpoints hold the API wrapper's state: strip its "model." prefix.
-                if state and all(k.startswith("model.") for k in state):
-                    state = {k[len("model.") :]: v for k, v in state.items()}
-                try:
-                    model.load_state_dict(state)
-                except RuntimeError as exc:
-                    raise BackendError(f"weights do not fit {cfg.model_name!r}: {exc}") from exc
+    def _default_config(self) -> DepthAnything3Config:
+        return DepthAnything3Config()
+
+    def _builds_without_weights(self, cfg: DepthAnything3Config) -> bool:
+        return cfg.allow_random_weights
+
+    def _no_weights_hint(self) -> str:
+        return ", or neither with allow_random_weights=True for tests"
+
+    def _build_label(self, cfg: DepthAnything3Config) -> str:
+        opts = dict(cfg.model_options)
+        return f"Depth-Anything-3 preset {cfg.model_name!r}" + (
+            f" with model_options={opts}" if opts else ""
+        )
+
+    def _build(self, cfg: DepthAnything3Config) -> Any:
+        cfg_mod = require("depth_anything_3.cfg", extra="da3", purpose="Building Depth-Anything-3")
+        reg = require("depth_anything_3.registry", extra="da3", purpose="Building Depth-Anything-3")
+        if cfg.model_name not in reg.MODEL_REGISTRY:
+            raise ConfigError(
+                f"unknown Depth-Anything-3 preset {cfg.model_name!r}; available: "
+                f"{format_choices(list(reg.MODEL_REGISTRY))}"
+            )
+        net_cfg = cfg_mod.load_config(reg.MODEL_REGISTRY[cfg.model_name])
+        if cfg.model_options:
+            omegaconf = require("omegaconf", extra="da3", purpose="Depth-Anything-3 presets")
+            net_cfg = omegaconf.OmegaConf.merge(
+                net_cfg, omegaconf.OmegaConf.create(dict(cfg.model_options))
+            )
+        try:
+            return cfg_mod.create_object(net_cfg)
+        except (TypeError, KeyError, ValueError, AttributeError) as exc:
+            if not cfg.model_options:
+                raise
+            raise ConfigError(
+                f"model_options {dict(cfg.model_options)} do not make a valid "
+                f"{cfg.model_name!r} network: {exc}"
+            ) from exc
+
+    def _prepare_state(self, state: dict[str, Any]) -> dict[str, Any]:
+        # Hub checkpoints hold the API wrapper's state: strip its "model." prefix.
+        if state and all(k.startswith("model.") for k in state):
+            return {k[len("model.") :]: v for k, v in state.items()}
+        return state
+
+    def _check_model(self, model: Any, cfg: DepthAnything3Config) -> Any:
         if not hasattr(model, "backbone") and hasattr(model, "model"):
             model = model.model  # the API wrapper
         vit = getattr(getattr(model, "backbone", None), "pretrained", None)
@@ -165,18 +187,12 @@ class DepthAnything3Geometry(TorchGeometryAdapter):
                 "this Depth-Anything-3 model has no camera decoder; use a multi-view preset "
                 "or use_ray_pose=True"
             )
-        super().__init__(
-            torch,
-            model,
-            device=cfg.device,
-            dtype=cfg.dtype,
-            resolution=cfg.resolution,
-            max_pixels=None,
-            max_frames=cfg.max_frames,
-        )
-        self.config = cfg
-        self._vit = vit
-        self._cross_index = cross[-1]
+        return model
+
+    def _setup(self) -> None:
+        self._vit = self.model.backbone.pretrained
+        alt = int(self._vit.alt_start)
+        self._cross_index = max(i for i in range(len(self._vit.blocks)) if i >= alt and i % 2 == 1)
 
     def _run(self, images: Any) -> RawMultiView:
         torch = self._torch
@@ -223,9 +239,14 @@ class DepthAnything3Geometry(TorchGeometryAdapter):
         conf = None
         if "depth_conf" in out:
             conf = to_numpy(out["depth_conf"][0]).astype(np.float32)
+        K = to_numpy(out["intrinsics"][0])
+        if not self.config.use_ray_pose:
+            K = K.copy()
+            K[:, 0, 2] += 0.5  # the camera decoder's pixel j is at u = j; ours at j + 0.5
+            K[:, 1, 2] += 0.5
         return RawMultiView(
             world_from_cam=world_from_cam_from_extrinsics(ext_np),
-            K=to_numpy(out["intrinsics"][0]),
+            K=K,
             depth=depth,
             confidence=conf,
             attention=attention,

@@ -22,80 +22,78 @@ adapter relies on (checked against yyfz/Pi3 at commit 9fa3ddb, May 2026):
   last odd block's ``attn.q_norm`` / ``attn.k_norm`` (fused SDPA keeps no
   weights), feature scores from its output tokens.
 - Pi3X (``pi3.models.pi3x.Pi3X``) has the same outputs and decoder layout.
+- ``Pi3.__init__(pos_type="rope100", decoder_size="large")`` (``"small"``,
+  ``"base"``, ``"large"``) and ``Pi3X.__init__(ckpt=None, use_multimodal=True)``:
+  ``variant`` picks the class and ``model_options`` are its keywords when
+  building from ``weights_path``.
+- The point, confidence and camera heads run under
+  ``torch.amp.autocast(device_type="cuda", enabled=False)``, which does
+  nothing on the CPU (the camera head's ``torch.det`` then fails in
+  ``lu_cpu`` for bfloat16); the adapter keeps them in float32 everywhere.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from anyimagenav._optional import require
+from anyimagenav.backends._adapter import TorchGeometryAdapter, TorchGeometryConfig
+from anyimagenav.backends._multiview import RawMultiView
 from anyimagenav.backends._torch import (
     QKCapture,
-    RawMultiView,
-    TorchGeometryAdapter,
     capture_output,
-    check_common_options,
-    config_with_options,
     recover_intrinsics_from_points,
     reference_attention_scores,
     reference_feature_scores,
     to_numpy,
 )
-from anyimagenav.backends.weights import load_weights
 from anyimagenav.errors import BackendError, ConfigError
 
 __all__ = ["Pi3Config", "Pi3Geometry"]
 
 
 @dataclass(frozen=True, slots=True)
-class Pi3Config:
-    """Options of :class:`Pi3Geometry`."""
+class Pi3Config(TorchGeometryConfig):
+    """Options of :class:`Pi3Geometry` (the shared ones: :class:`TorchGeometryConfig`)."""
 
-    device: str = "cpu"
-    """Torch device string."""
-    dtype: str = "float32"
-    """Autocast dtype: ``"float32"`` (off), ``"float16"`` or ``"bfloat16"``."""
     resolution: int | None = None
     """Longer image side fed to the model (a multiple of 14); None: use ``max_pixels``."""
     max_pixels: int | None = 255_000
     """Pixel budget per view when ``resolution`` is None (upstream's ``PIXEL_LIMIT``)."""
-    max_frames: int | None = 32
-    """Frame budget per forward pass; more views run in chunks that all include view 0. None: no budget."""
     variant: Literal["pi3", "pi3x"] = "pi3"
-    """Which upstream class to build when loading ``weights_path``."""
+    """Which upstream class to build when loading ``weights_path`` (``model_options`` are its keywords)."""
     min_confidence: float = 0.1
     """Pixels with ``sigmoid(conf)`` below this are left out of the intrinsics fit (upstream's mask)."""
-    weights_sha256: str | None = None
-    """Expected SHA-256 of the weights file, verified before loading."""
 
     def __post_init__(self) -> None:
-        check_common_options(
-            dtype=self.dtype,
-            resolution=self.resolution,
-            max_pixels=self.max_pixels,
-            max_frames=self.max_frames,
-            multiple=14,
-        )
+        TorchGeometryConfig.__post_init__(self)
+        if self.max_pixels is not None and self.max_pixels < 14 * 14:
+            raise ConfigError(f"max_pixels must be >= {14 * 14}, got {self.max_pixels}")
         if self.variant not in ("pi3", "pi3x"):
             raise ConfigError(f"variant must be 'pi3' or 'pi3x', got {self.variant!r}")
         if not 0.0 <= self.min_confidence < 1.0:
             raise ConfigError(f"min_confidence must be in [0, 1), got {self.min_confidence}")
 
 
-class Pi3Geometry(TorchGeometryAdapter):
+class Pi3Geometry(TorchGeometryAdapter[Pi3Config]):
     """Pi3 multi-view registration, re-anchored to view 0, with cross-view scores.
 
     Give either a built ``model`` (a ``pi3.models.pi3.Pi3`` / ``Pi3X`` with
     weights, or any module with the same interface) or ``weights_path`` (a
-    local ``model.safetensors``; nothing is downloaded).
+    local ``model.safetensors``; nothing is downloaded), with ``variant`` and
+    ``model_options`` saying which network the checkpoint is (e.g.
+    ``variant="pi3x"``, or ``model_options={"decoder_size": "small"}``).
 
     ``depth`` is the z of ``local_points`` (model scale), ``depth_confidence``
     is ``sigmoid(conf)``; ``attention_scores`` / ``feature_scores`` follow
-    RobustVGGT's recipe on the last global (odd) decoder block.
+    RobustVGGT's recipe on the last global (odd) decoder block. A view whose
+    point map gives no usable intrinsics (a non-positive focal length, or no
+    spread) gets ``pose_valid`` False and the identity pose, and the other
+    views are kept (see ``extras["invalid_views"]``); view 0 failing is a
+    BackendError, as it defines the frame.
 
     Args:
         model: A built Pi3-like module, or None to build one from ``weights_path``.
@@ -105,53 +103,44 @@ class Pi3Geometry(TorchGeometryAdapter):
     Raises:
         MissingDependencyError: torch (or, to build the model, ``pi3``) is missing.
         ConfigError: Neither or both of ``model`` / ``weights_path``; bad options.
+        BackendError: The weights do not fit the ``variant`` / ``model_options`` network.
     """
 
     name = "pi3"
+    model_label = "Pi3"
+    extra = "pi3"
+    weights_hint = ", e.g. from huggingface.co/yyfz233/Pi3"
+    size_options = "variant / model_options"
+    _float32_heads = ("point_head", "conf_head", "camera_head")
 
-    def __init__(
-        self,
-        model: Any = None,
-        *,
-        weights_path: str | Path | None = None,
-        config: Pi3Config | None = None,
-        **options: Any,
-    ) -> None:
-        cfg: Pi3Config = config_with_options(Pi3Config(), config, options)
-        torch = require("torch", extra="pi3", purpose="The Pi3 geometry backend")
-        if (model is None) == (weights_path is None):
-            raise ConfigError(
-                "Pi3Geometry needs exactly one of `model` (a built Pi3) or `weights_path` "
-                "(a local model.safetensors, e.g. from huggingface.co/yyfz233/Pi3; nothing "
-                "is downloaded)"
-            )
-        if model is None:
-            if cfg.variant == "pi3":
-                model = require("pi3.models.pi3", extra="pi3", purpose="Building Pi3").Pi3()
-            else:
-                model = require("pi3.models.pi3x", extra="pi3", purpose="Building Pi3X").Pi3X()
-            state = load_weights(weights_path, sha256=cfg.weights_sha256)  # type: ignore[arg-type]
-            try:
-                model.load_state_dict(state)
-            except RuntimeError as exc:
-                raise BackendError(f"weights do not fit Pi3 ({cfg.variant}): {exc}") from exc
+    def _default_config(self) -> Pi3Config:
+        return Pi3Config()
+
+    def _build(self, cfg: Pi3Config) -> Any:
+        if cfg.variant == "pi3":
+            cls = require("pi3.models.pi3", extra="pi3", purpose="Building Pi3").Pi3
+        else:
+            cls = require("pi3.models.pi3x", extra="pi3", purpose="Building Pi3X").Pi3X
+        return self._construct(cls, cfg)
+
+    def _build_label(self, cfg: Pi3Config) -> str:
+        return f"Pi3 (variant={cfg.variant!r}, model_options={dict(cfg.model_options)})"
+
+    def _check_model(self, model: Any, cfg: Pi3Config) -> Any:
         decoder = getattr(model, "decoder", None)
         if decoder is None or len(decoder) < 2:
             raise ConfigError("model has no `decoder` with >= 2 blocks (not a Pi3-like module)")
         if not hasattr(model, "patch_start_idx"):
             raise ConfigError("model has no `patch_start_idx` (not a Pi3-like module)")
-        super().__init__(
-            torch,
-            model,
-            device=cfg.device,
-            dtype=cfg.dtype,
-            resolution=cfg.resolution,
-            max_pixels=cfg.max_pixels,
-            max_frames=cfg.max_frames,
-        )
-        self.config = cfg
+        return model
+
+    def _setup(self) -> None:
+        n = len(self.model.decoder)
         # Odd decoder blocks attend across views; the last of them is the final cross-view layer.
-        self._global_index = len(decoder) - 1 if (len(decoder) - 1) % 2 == 1 else len(decoder) - 2
+        self._global_index = n - 1 if (n - 1) % 2 == 1 else n - 2
+
+    def _pixel_budget(self) -> int | None:
+        return self.config.max_pixels
 
     def _run(self, images: Any) -> RawMultiView:
         torch = self._torch
@@ -177,7 +166,9 @@ class Pi3Geometry(TorchGeometryAdapter):
         ):
             if not np.all(np.isfinite(arr)):
                 raise BackendError(f"model returned non-finite values (NaN or inf) in {name}")
-        K = np.stack([self._intrinsics(local[i], conf[i]) for i in range(s)])
+        fits = [self._intrinsics(local[i], conf[i]) for i in range(s)]
+        valid = np.array([k is not None for k in fits])
+        K = np.stack([np.eye(3) if k is None else k for k in fits])
         if "output" not in out:
             raise BackendError("the last global decoder block did not run")
         tokens = out["output"]  # (B, N hw, C) in the global block
@@ -195,10 +186,19 @@ class Pi3Geometry(TorchGeometryAdapter):
             confidence=conf.astype(np.float32),
             attention=attention,
             feature=feature,
+            valid=valid,
         )
 
-    def _intrinsics(self, local: np.ndarray, conf: np.ndarray) -> np.ndarray:
-        """Least-squares K of one view from its point map (confident pixels when enough)."""
+    def _intrinsics(self, local: np.ndarray, conf: np.ndarray) -> np.ndarray | None:
+        """Least-squares K of one view from its point map (confident pixels when enough).
+
+        None when the point map gives no pinhole: too few pixels in front of
+        the camera, no spread, or a non-positive focal length.
+        """
         mask = conf >= self.config.min_confidence
         weights = mask.astype(np.float64) if mask.sum() >= 16 else None
-        return recover_intrinsics_from_points(local, weights=weights)
+        try:
+            K = recover_intrinsics_from_points(local, weights=weights)
+        except BackendError:
+            return None
+        return K if K[0, 0] > 0 and K[1, 1] > 0 else None

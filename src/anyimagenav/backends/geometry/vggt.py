@@ -10,10 +10,23 @@ at commit 44b3afb, October 2025):
   with ``pose_enc (B, S, 9)``, ``depth (B, S, H, W, 1)``, ``depth_conf (B, S, H, W)``.
 - ``pose_enc`` is ``[t (3), quaternion x, y, z, w (4), fov_h, fov_w]`` of the
   **camera-from-world** ``[R | t]`` (OpenCV axes); ``fy = (H/2) / tan(fov_h/2)``,
-  ``fx = (W/2) / tan(fov_w/2)``, principal point at the image centre.
+  ``fx = (W/2) / tan(fov_w/2)``, principal point ``(W/2, H/2)``.
   ``vggt.utils.pose_enc.pose_encoding_to_extri_intri`` decodes it; this
   adapter uses it when ``vggt`` is importable, and an equivalent decoder
   otherwise (injected models, tests).
+- Upstream's pixel coordinates put pixel ``j`` at ``u = j`` (the unprojection
+  in ``vggt/utils/geometry.py`` uses ``u = arange(W)``), so its principal point
+  ``W/2`` is ``W/2 + 0.5`` in the library's convention (pixel centres at
+  ``j + 0.5``): the adapter adds half a pixel to ``cx`` and ``cy``.
+- Upstream's own preprocessing (``load_and_preprocess_images(mode="crop")``)
+  fixes the **width** at 518, rounds the height to a multiple of 14 and
+  centre-crops it to 518 when taller (portrait images); the adapter does the
+  same with ``resolution`` for 518, maps intrinsics through the crop, and
+  returns depth/confidence on the camera image with 0 outside the crop.
+- ``VGGT.__init__(img_size=518, patch_size=14, embed_dim=1024, ...)``:
+  ``model_options`` are passed to it when building from ``weights_path``.
+- The camera and depth heads run under ``torch.cuda.amp.autocast(enabled=False)``,
+  which does nothing on the CPU; the adapter keeps them in float32 everywhere.
 - The world frame is camera 0's (only approximately identity) at an
   arbitrary scale: the adapter re-anchors exactly to view 0.
 - ``model.aggregator(images)`` returns ``(aggregated_tokens_list,
@@ -27,63 +40,51 @@ at commit 44b3afb, October 2025):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav._optional import is_available, require
+from anyimagenav.backends._adapter import TorchGeometryAdapter, TorchGeometryConfig
+from anyimagenav.backends._multiview import InputPlan, RawMultiView
 from anyimagenav.backends._torch import (
     QKCapture,
-    RawMultiView,
-    TorchGeometryAdapter,
     capture_output,
-    check_common_options,
-    config_with_options,
     reference_attention_scores,
     reference_feature_scores,
     to_numpy,
     world_from_cam_from_extrinsics,
 )
-from anyimagenav.backends.weights import load_weights
+from anyimagenav.backends.base import GeometryView
 from anyimagenav.errors import BackendError, ConfigError, ShapeError
 
 __all__ = ["VGGTConfig", "VGGTGeometry", "decode_pose_encoding"]
 
 
 @dataclass(frozen=True, slots=True)
-class VGGTConfig:
-    """Options of :class:`VGGTGeometry`."""
+class VGGTConfig(TorchGeometryConfig):
+    """Options of :class:`VGGTGeometry` (the shared ones: :class:`TorchGeometryConfig`)."""
 
-    device: str = "cpu"
-    """Torch device string (``"cpu"``, ``"cuda"``, ``"cuda:1"``)."""
-    dtype: str = "float32"
-    """Autocast dtype: ``"float32"`` (off), ``"float16"`` or ``"bfloat16"`` (upstream uses bf16 on Ampere+)."""
     resolution: int | None = 518
-    """Longer image side fed to the model (a multiple of 14; upstream uses width 518). None: as given."""
+    """Model input **width** (a multiple of 14), as upstream's ``mode="crop"``: the height
+    follows the aspect, rounded to a multiple of 14, and is centre-cropped to at most
+    ``resolution``. None: the images as given."""
     max_frames: int | None = 24
     """Frame budget per forward pass (memory grows with frames); more views run in chunks that all include view 0. None: no budget."""
     attention_layer: int = -1
     """Index into ``aggregator.global_blocks`` whose attention gives the scores (RobustVGGT: the last)."""
-    weights_sha256: str | None = None
-    """Expected SHA-256 of the weights file, verified before loading."""
-
-    def __post_init__(self) -> None:
-        check_common_options(
-            dtype=self.dtype,
-            resolution=self.resolution,
-            max_pixels=None,
-            max_frames=self.max_frames,
-            multiple=14,
-        )
 
 
 def decode_pose_encoding(
     pose_enc: NDArray[np.float64], image_hw: tuple[int, int]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Decode VGGT's ``absT_quaR_FoV`` pose encoding (an equivalent of its own utility).
+
+    The intrinsics are in upstream's pixel convention (principal point
+    ``(W/2, H/2)``, pixel ``j`` at ``u = j``), exactly as upstream returns them.
 
     Args:
         pose_enc: (S, 9) ``[t, qx, qy, qz, qw, fov_h, fov_w]``.
@@ -119,18 +120,21 @@ def decode_pose_encoding(
     return ext, K
 
 
-class VGGTGeometry(TorchGeometryAdapter):
+class VGGTGeometry(TorchGeometryAdapter[VGGTConfig]):
     """VGGT multi-view registration with RobustVGGT's cross-view scores.
 
     Give either a built ``model`` (any module with VGGT's interface, e.g.
     ``vggt.models.vggt.VGGT`` with weights loaded) or ``weights_path`` (a local
-    ``model.safetensors`` or directory; nothing is downloaded).
+    ``model.safetensors`` or directory; nothing is downloaded). A checkpoint
+    of another size is built with ``model_options`` (keywords of
+    ``VGGT.__init__``, e.g. ``{"img_size": 518, "embed_dim": 1024}``).
 
     ``attention_scores[k]`` is the mean attention of view 0's patch queries on
     view k's patches at the chosen global layer; ``feature_scores[k]`` the mean
     cosine between view k's and view 0's global-half final patch tokens
     (paper Eq. 7 inputs). ``depth`` is VGGT's depth at the model scale,
-    ``depth_confidence`` its ``depth_conf``.
+    ``depth_confidence`` its ``depth_conf``; for portrait images, which are
+    centre-cropped as upstream does, both are 0 outside the crop.
 
     Args:
         model: A built VGGT-like module, or None to build one from ``weights_path``.
@@ -140,37 +144,25 @@ class VGGTGeometry(TorchGeometryAdapter):
     Raises:
         MissingDependencyError: torch (or, to build the model, ``vggt``) is missing.
         ConfigError: Neither or both of ``model`` / ``weights_path``; bad options.
+        BackendError: The weights do not fit the model built from ``model_options``.
     """
 
     name = "vggt"
+    model_label = "VGGT"
+    extra = "vggt"
+    weights_hint = ", e.g. from huggingface.co/facebook/VGGT-1B"
+    _float32_heads = ("camera_head", "depth_head", "point_head")
 
-    def __init__(
-        self,
-        model: Any = None,
-        *,
-        weights_path: str | Path | None = None,
-        config: VGGTConfig | None = None,
-        **options: Any,
-    ) -> None:
-        cfg: VGGTConfig = config_with_options(VGGTConfig(), config, options)
-        torch = require("torch", extra="vggt", purpose="The VGGT geometry backend")
-        if (model is None) == (weights_path is None):
-            raise ConfigError(
-                "VGGTGeometry needs exactly one of `model` (a built VGGT) or `weights_path` "
-                "(a local model.safetensors, e.g. from huggingface.co/facebook/VGGT-1B; "
-                "nothing is downloaded)"
-            )
-        if model is None:
-            vggt_mod = require("vggt.models.vggt", extra="vggt", purpose="Building VGGT")
-            model = vggt_mod.VGGT()
-            state = load_weights(weights_path, sha256=cfg.weights_sha256)  # type: ignore[arg-type]
-            try:
-                model.load_state_dict(state)
-            except RuntimeError as exc:
-                raise BackendError(f"weights do not fit VGGT: {exc}") from exc
-        for attr in ("aggregator",):
-            if not hasattr(model, attr):
-                raise ConfigError(f"model has no '{attr}' (not a VGGT-like module)")
+    def _default_config(self) -> VGGTConfig:
+        return VGGTConfig()
+
+    def _build(self, cfg: VGGTConfig) -> Any:
+        vggt_mod = require("vggt.models.vggt", extra="vggt", purpose="Building VGGT")
+        return self._construct(vggt_mod.VGGT, cfg)
+
+    def _check_model(self, model: Any, cfg: VGGTConfig) -> Any:
+        if not hasattr(model, "aggregator"):
+            raise ConfigError("model has no 'aggregator' (not a VGGT-like module)")
         blocks = getattr(model.aggregator, "global_blocks", None)
         if blocks is None or len(blocks) == 0:
             raise ConfigError("model.aggregator has no global_blocks")
@@ -178,21 +170,33 @@ class VGGTGeometry(TorchGeometryAdapter):
             raise ConfigError(
                 f"attention_layer {cfg.attention_layer} out of range for {len(blocks)} global blocks"
             )
-        super().__init__(
-            torch,
-            model,
-            device=cfg.device,
-            dtype=cfg.dtype,
-            resolution=cfg.resolution,
-            max_pixels=None,
-            max_frames=cfg.max_frames,
-        )
-        self.config = cfg
+        return model
+
+    def _setup(self) -> None:
         self._decode: Any = None
         if is_available("vggt.utils.pose_enc"):
             self._decode = require(
                 "vggt.utils.pose_enc", extra="vggt", purpose="VGGT pose decoding"
             ).pose_encoding_to_extri_intri
+
+    def _plan_input(self, views: Sequence[GeometryView]) -> InputPlan:
+        """Upstream's ``mode="crop"``: width ``resolution``, height centre-cropped to it."""
+        width = self.config.resolution
+        if width is None:
+            return super()._plan_input(views)
+        h0, w0 = views[0].rgb.shape[:2]
+        height = round(h0 * width / w0 / self.patch_size) * self.patch_size
+        if height < self.patch_size:
+            raise ShapeError(
+                "views[0].rgb",
+                f"an aspect ratio giving at least {self.patch_size} rows at width {width}",
+                (h0, w0),
+            )
+        if height <= width:
+            return InputPlan(resize_wh=(width, height))
+        return InputPlan(
+            resize_wh=(width, height), crop_xy=(0, (height - width) // 2), crop_wh=(width, width)
+        )
 
     def _decode_poses(
         self, pose_enc: Any, hw: tuple[int, int]
@@ -235,6 +239,9 @@ class VGGTGeometry(TorchGeometryAdapter):
         if not bool(torch.isfinite(pose_enc).all()):
             raise BackendError("model returned non-finite values (NaN or inf) in pose_enc")
         ext, K = self._decode_poses(pose_enc, (h, w))
+        K = K.copy()
+        K[:, 0, 2] += 0.5  # upstream's pixel j is at u = j; ours at j + 0.5
+        K[:, 1, 2] += 0.5
         depth = conf = None
         if "depth" in preds:
             depth = to_numpy(preds["depth"][0, ..., 0]).astype(np.float32)
