@@ -437,3 +437,194 @@ def test_fit_to_multiple_hand_worked():
     # = 588 x 434 = 255192 px > 255000, and 42/31 is wider than 4:3, so 41 x 31 (as upstream).
     w, h = fit_to_multiple(640, 480, multiple=14, long_side=None, max_pixels=255_000)
     assert (w, h) == (574, 434) and w * h <= 255_000
+
+
+# ------------------------------------- upstream conventions, hand-made outputs ---
+
+
+class FixedVGGT(nn.Module):
+    """Hand-made upstream-format output: identity cameras, known FoVs, depth = 1 + 0.01 v'.
+
+    ``v'`` is the model-input row coordinate of each pixel centre (``i' + 0.5``),
+    so any bilinear resampling of the depth map is exact. Records the images it saw.
+    """
+
+    def __init__(self, fov_h: float, fov_w: float) -> None:
+        super().__init__()
+        self.aggregator = FakeAggregator()
+        self.fov = (fov_h, fov_w)
+        self.seen = []
+
+    def forward(self, images):
+        b, s, _, h, w = images.shape
+        self.seen.append(images.detach().clone())
+        self.aggregator(images)
+        enc = torch.zeros(b, s, 9)
+        enc[..., 6] = 1.0  # quaternion (0, 0, 0, 1): R = I, t = 0
+        enc[..., 7], enc[..., 8] = self.fov
+        rows = 1.0 + 0.01 * (torch.arange(h, dtype=torch.float32) + 0.5)
+        depth = rows.view(1, 1, h, 1, 1).expand(b, s, h, w, 1).clone()
+        return {"pose_enc": enc, "depth": depth, "depth_conf": depth[..., 0] + 1.0}
+
+
+def flat_views(n, h, w, seed=0):
+    rng = np.random.default_rng(seed)
+    return [GeometryView(rgb=rng.integers(0, 256, (h, w, 3)).astype(np.uint8)) for _ in range(n)]
+
+
+def test_principal_point_moves_half_a_pixel_from_upstream_convention():
+    fov_h, fov_w = math.radians(60), math.radians(75)
+    # 56 x 42 images at resolution 56: the model sees them unresampled.
+    pred = VGGTGeometry(FixedVGGT(fov_h, fov_w), resolution=56).infer(flat_views(2, 42, 56))
+    for k in pred.intrinsics:
+        # Upstream: fx = (W/2) / tan(fov_w/2), cx = W/2 with pixel j at u = j -> ours W/2 + 0.5.
+        np.testing.assert_allclose(
+            [k.fx, k.fy, k.cx, k.cy],
+            [28 / math.tan(fov_w / 2), 21 / math.tan(fov_h / 2), 28.5, 21.5],
+            rtol=1e-6,
+        )
+
+
+def test_portrait_images_follow_upstream_crop_mode():
+    from anyimagenav.backends._torch import images_to_tensor
+
+    fov_h, fov_w = math.radians(70), math.radians(70)
+    fake = FixedVGGT(fov_h, fov_w)
+    views = flat_views(2, 100, 60, seed=1)  # portrait: 60 wide, 100 tall
+    pred = VGGTGeometry(fake, resolution=56).infer(views)
+    # Width 56; height round(100 * 56 / 60 / 14) * 14 = 98 > 56 -> rows 21..76 (upstream's crop).
+    assert pred.extras["model_input_size"] == (56, 56)
+    assert pred.extras["model_resize"] == (56, 98)
+    assert pred.extras["model_crop_xy"] == (0, 21)
+    resized = images_to_tensor(torch, [v.rgb for v in views], (56, 98))
+    torch.testing.assert_close(fake.seen[0][0], resized[:, :, 21:77, :], rtol=0, atol=0)
+    # Intrinsics through the crop: ours at the crop (28.5, 28.5), + 21 rows, then x 60/56, 100/98.
+    f = 28 / math.tan(math.radians(35))
+    for k in pred.intrinsics:
+        assert (k.width, k.height) == (60, 100)
+        np.testing.assert_allclose(
+            [k.fx, k.fy, k.cx, k.cy],
+            [f * 60 / 56, f * 100 / 98, 28.5 * 60 / 56, (28.5 + 21) * 100 / 98],
+            rtol=1e-6,
+        )
+    # Depth back on the camera image: row i's centre is at v' = (i + 0.5) * 0.98 - 21 in the crop.
+    assert pred.depth.shape == (2, 100, 60) and pred.extras["depth_image_size"] == (60, 100)
+    v = (np.arange(100) + 0.5) * 0.98 - 21
+    inside = (v >= 0) & (v < 56)
+    assert not pred.depth[:, ~inside].any() and not pred.depth_confidence[:, ~inside].any()
+    interior = (v >= 0.5) & (v <= 55.5)
+    want = np.broadcast_to((1.0 + 0.01 * v[interior])[:, None], (interior.sum(), 60))
+    np.testing.assert_allclose(pred.depth[0][interior], want, rtol=1e-6)
+    np.testing.assert_allclose(pred.depth_confidence[1][interior], want + 1.0, rtol=1e-6)
+    # A ray through a camera pixel is the ray through the same point of the model input.
+    i, j = 50, 13
+    u_m, v_m = (j + 0.5) * 56 / 60, (i + 0.5) * 0.98 - 21
+    k = pred.intrinsics[0]
+    np.testing.assert_allclose(
+        [(j + 0.5 - k.cx) / k.fx, (i + 0.5 - k.cy) / k.fy],
+        [(u_m - 28.5) / f, (v_m - 28.5) / f],
+        atol=1e-12,
+    )
+
+
+def test_landscape_images_are_not_cropped():
+    pred = VGGTGeometry(FixedVGGT(1.0, 1.2), resolution=56).infer(flat_views(1, 60, 80))
+    assert pred.extras["model_input_size"] == (56, 42)
+    assert "model_crop_xy" not in pred.extras
+    assert np.all(pred.depth > 0)
+
+
+class HeadedVGGT(FixedVGGT):
+    """FixedVGGT whose pose goes through a ``camera_head`` module, as upstream's does."""
+
+    def __init__(self) -> None:
+        super().__init__(1.0, 1.2)
+        self.camera_head = nn.Linear(16, 9)
+        self.trunk_autocast, self.head_log = [], []
+        self.aggregator.register_forward_hook(
+            lambda *_: self.trunk_autocast.append(torch.is_autocast_enabled("cpu"))
+        )
+        self.camera_head.register_forward_hook(
+            lambda _m, inp, out: self.head_log.append(
+                (inp[0].dtype, out.dtype, torch.is_autocast_enabled("cpu"))
+            )
+        )
+
+    def forward(self, images):
+        out = super().forward(images)
+        tokens, _ = self.aggregator(images)
+        with torch.cuda.amp.autocast(enabled=False):  # upstream's guard: a no-op on the CPU
+            head = self.camera_head(tokens[-1][:, :, 0, :16])  # (B, S, 9)
+        out["pose_enc"] = out["pose_enc"] + 0.0 * head.float()
+        return out
+
+
+@pytest.mark.filterwarnings("ignore::FutureWarning")
+def test_bfloat16_on_cpu_keeps_the_heads_in_float32():
+    fake = HeadedVGGT()
+    pred = VGGTGeometry(fake, resolution=56, dtype="bfloat16").infer(flat_views(2, 42, 56))
+    assert fake.trunk_autocast and all(fake.trunk_autocast)  # the trunk ran under bf16 autocast
+    assert fake.head_log == [(torch.float32, torch.float32, False)]
+    np.testing.assert_allclose(pred.intrinsics[0].cx, 28.5)
+    # Outside infer, no hook is left on the head.
+    assert not fake.camera_head._forward_pre_hooks
+
+
+# ------------------------------------------------------- building from weights ---
+
+FAKE_VGGT_PACKAGE = '''
+import torch.nn as nn
+
+BUILT = []
+
+
+class VGGT(nn.Module):
+    """Stands in for vggt.models.vggt.VGGT: sizes from the constructor, as upstream's."""
+
+    def __init__(self, img_size=518, patch_size=14, embed_dim=1024):
+        super().__init__()
+        BUILT.append(embed_dim)
+        self.aggregator = nn.Module()
+        self.aggregator.patch_embed = nn.Linear(3 * patch_size * patch_size, embed_dim)
+        self.aggregator.global_blocks = nn.ModuleList(nn.Linear(embed_dim, embed_dim) for _ in range(2))
+        self.camera_head = nn.Linear(2 * embed_dim, 9)
+'''
+
+
+@pytest.fixture
+def fake_vggt_package(tmp_path, monkeypatch):
+    import sys
+
+    pkg = tmp_path / "pkgs" / "vggt"
+    (pkg / "models").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "models" / "__init__.py").write_text("")
+    (pkg / "models" / "vggt.py").write_text(FAKE_VGGT_PACKAGE)
+    monkeypatch.syspath_prepend(str(tmp_path / "pkgs"))
+    for name in [m for m in sys.modules if m == "vggt" or m.startswith("vggt.")]:
+        monkeypatch.delitem(sys.modules, name)
+    import vggt.models.vggt as module
+
+    yield module
+    for name in [m for m in sys.modules if m == "vggt" or m.startswith("vggt.")]:
+        del sys.modules[name]
+
+
+def test_weights_of_another_size_build_that_size_only(fake_vggt_package, tmp_path):
+    safetensors_torch = pytest.importorskip("safetensors.torch")
+    torch.manual_seed(0)
+    small = fake_vggt_package.VGGT(embed_dim=16)
+    path = tmp_path / "model.safetensors"
+    safetensors_torch.save_file(small.state_dict(), str(path))
+    fake_vggt_package.BUILT.clear()
+    backend = VGGTGeometry(weights_path=path, model_options={"embed_dim": 16})
+    assert fake_vggt_package.BUILT == [16]  # no default-size model was built first
+    for name, value in small.state_dict().items():
+        torch.testing.assert_close(backend.model.state_dict()[name], value)
+    # The default size does not fit, and the message says which option to set.
+    with pytest.raises(BackendError, match="model_options"):
+        VGGTGeometry(weights_path=path)
+    with pytest.raises(ConfigError, match="model_options"):
+        VGGTGeometry(weights_path=path, model_options={"width": 3})
+    with pytest.raises(ConfigError, match="model_options only apply"):
+        VGGTGeometry(small, model_options={"embed_dim": 16})
