@@ -250,3 +250,176 @@ def test_passes_the_conformance_check():
     case = make_geometry_case(1, n_keyframes=3, image_size=(112, 84))
     fake = FakePi3(case.world_from_cam, case.intrinsics, [v.rgb for v in case.views], [1.0] * 4)
     check_geometry_backend(Pi3Geometry(fake, resolution=112), metric_world=False, case=case)
+
+
+# -------------------------------------------------------------- one bad view ---
+
+
+class OneBadView(FakePi3):
+    """FakePi3 whose point map for the views in ``bad`` is mirrored (x -> -x): fx < 0."""
+
+    def __init__(self, *args, bad=(), **kw):
+        super().__init__(*args, **kw)
+        self.bad = set(bad)
+
+    def forward(self, imgs):
+        out = super().forward(imgs)
+        ids = torch.cdist(thumbnail(imgs[0]), self.sig).argmin(dim=1).tolist()
+        for j, i in enumerate(ids):
+            if i in self.bad:
+                out["local_points"][:, j, ..., 0] *= -1.0
+        return out
+
+
+def test_a_view_with_a_non_positive_focal_fit_is_marked_invalid_the_others_kept():
+    poses, views, intr, depths = make_scene(4, seed=5)
+    known = CameraIntrinsics.from_hfov(80, 60, 55.0)
+    views[3] = GeometryView(rgb=views[3].rgb, intrinsics=known)  # view 3 brings its own
+    fake = OneBadView(poses, intr, [v.rgb for v in views], depths, bad=(2, 3))
+    pred = Pi3Geometry(fake, resolution=56).infer(views)
+    np.testing.assert_array_equal(pred.pose_valid, [True, True, False, False])
+    assert pred.extras["invalid_views"] == [2, 3]
+    rel = relative(poses)
+    np.testing.assert_allclose(pred.world_from_cam[:2], rel[:2], atol=1e-5)
+    np.testing.assert_allclose(pred.world_from_cam[2:], np.tile(np.eye(4), (2, 1, 1)))
+    for got, want in zip(pred.intrinsics[:2], intr[:2]):
+        np.testing.assert_allclose([got.fx, got.cx], [want.fx, want.cx], rtol=1e-4)
+    # Fallback intrinsics: the view's own when it has them, else view 0's.
+    assert pred.intrinsics[3] == known
+    np.testing.assert_allclose(pred.intrinsics[2].K, pred.intrinsics[0].K)
+
+
+def test_invalid_view_survives_chunking():
+    poses, views, intr, depths = make_scene(5, seed=6)
+    fake = OneBadView(poses, intr, [v.rgb for v in views], depths, bad=(4,))
+    pred = Pi3Geometry(fake, resolution=56, max_frames=3).infer(views)
+    assert pred.extras["chunks"] == [[0, 1, 2], [0, 3, 4]]
+    np.testing.assert_array_equal(pred.pose_valid, [True, True, True, True, False])
+    np.testing.assert_allclose(pred.world_from_cam[:4], relative(poses)[:4], atol=1e-5)
+
+
+def test_a_bad_reference_view_is_an_error():
+    poses, views, intr, depths = make_scene(3, seed=7)
+    fake = OneBadView(poses, intr, [v.rgb for v in views], depths, bad=(0,))
+    with pytest.raises(BackendError, match="reference view 0"):
+        Pi3Geometry(fake, resolution=56).infer(views)
+
+
+# ------------------------------------------------------------ bfloat16 on CPU ---
+
+
+class CameraHead(nn.Module):
+    """Upstream's camera head ends in an SVD orthogonalisation with ``torch.det`` (lu_cpu)."""
+
+    def __init__(self, dim=16):
+        super().__init__()
+        self.fc = nn.Linear(dim, 9)
+        self.log = []
+
+    def forward(self, tokens):
+        m = self.fc(tokens.mean(dim=1)).reshape(-1, 3, 3)
+        self.log.append((tokens.dtype, torch.is_autocast_enabled("cpu")))
+        return torch.det(m)
+
+
+class HeadedPi3(FakePi3):
+    def __init__(self, *args, **kw):
+        super().__init__(*args, **kw)
+        self.camera_head = CameraHead()
+        self.trunk_autocast = []
+        self.decoder[0].register_forward_hook(
+            lambda *_: self.trunk_autocast.append(torch.is_autocast_enabled("cpu"))
+        )
+
+    def forward(self, imgs):
+        out = super().forward(imgs)
+        b, n = imgs.shape[:2]
+        hidden = self.patch_embed(imgs.reshape(b * n, *imgs.shape[2:]) - 0.5).flatten(2)
+        hidden = hidden.transpose(1, 2)
+        # Upstream's guard, which does nothing on the CPU:
+        with torch.amp.autocast(device_type="cuda", enabled=False):
+            det = self.camera_head(self.decoder[0](hidden).float())
+        out["camera_poses"] = out["camera_poses"] + 0.0 * det.float().sum()
+        return out
+
+
+def test_bfloat16_on_cpu_keeps_the_camera_head_in_float32():
+    poses, views, intr, depths = make_scene(2, seed=8)
+    fake = HeadedPi3(poses, intr, [v.rgb for v in views], depths)
+    pred = Pi3Geometry(fake, resolution=56, dtype="bfloat16").infer(views)
+    assert fake.trunk_autocast and all(fake.trunk_autocast)
+    assert fake.camera_head.log == [(torch.float32, False)]
+    np.testing.assert_allclose(pred.world_from_cam, relative(poses), atol=1e-5)
+
+
+# ------------------------------------------------------- building from weights ---
+
+FAKE_PI3_MODULE = '''
+import torch.nn as nn
+
+BUILT = []
+WIDTHS = {"small": 8, "base": 12, "large": 32}
+
+
+class CLS(nn.Module):
+    """Stands in for pi3's CLS: the decoder size from the constructor, as upstream's."""
+
+    def __init__(self, ARGS):
+        super().__init__()
+        BUILT.append(("CLS", SIZE))
+        dim = WIDTHS[SIZE]
+        self.decoder = nn.ModuleList(nn.Linear(dim, dim) for _ in range(4))
+        self.patch_start_idx = 5
+        self.camera_head = nn.Linear(dim, 12)
+'''
+
+
+def fake_module(cls, args, size):
+    return FAKE_PI3_MODULE.replace("CLS", cls).replace("ARGS", args).replace("SIZE", size)
+
+
+@pytest.fixture
+def fake_pi3_package(tmp_path, monkeypatch):
+    import sys
+
+    pkg = tmp_path / "pkgs" / "pi3"
+    (pkg / "models").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "models" / "__init__.py").write_text("")
+    (pkg / "models" / "pi3.py").write_text(
+        fake_module("Pi3", 'pos_type="rope100", decoder_size="large"', "decoder_size")
+    )
+    (pkg / "models" / "pi3x.py").write_text(
+        fake_module("Pi3X", "ckpt=None, use_multimodal=True", '"large"').replace(
+            "BUILT = []", "from pi3.models.pi3 import BUILT"
+        )
+    )
+    monkeypatch.syspath_prepend(str(tmp_path / "pkgs"))
+    for name in [m for m in sys.modules if m == "pi3" or m.startswith("pi3.")]:
+        monkeypatch.delitem(sys.modules, name)
+    import pi3.models.pi3 as module
+
+    yield module
+    for name in [m for m in sys.modules if m == "pi3" or m.startswith("pi3.")]:
+        del sys.modules[name]
+
+
+def test_weights_build_the_variant_and_size_asked_for(fake_pi3_package, tmp_path):
+    safetensors_torch = pytest.importorskip("safetensors.torch")
+    import pi3.models.pi3x as pi3x
+
+    small = fake_pi3_package.Pi3(decoder_size="small")
+    small_path = tmp_path / "small.safetensors"
+    safetensors_torch.save_file(small.state_dict(), str(small_path))
+    x_path = tmp_path / "pi3x.safetensors"
+    safetensors_torch.save_file(pi3x.Pi3X(use_multimodal=False).state_dict(), str(x_path))
+    fake_pi3_package.BUILT.clear()
+    backend = Pi3Geometry(weights_path=small_path, model_options={"decoder_size": "small"})
+    assert fake_pi3_package.BUILT == [("Pi3", "small")]  # nothing larger was built first
+    torch.testing.assert_close(backend.model.decoder[0].weight, small.decoder[0].weight)
+    Pi3Geometry(weights_path=x_path, variant="pi3x", model_options={"use_multimodal": False})
+    assert fake_pi3_package.BUILT[-1] == ("Pi3X", "large")
+    with pytest.raises(BackendError, match=r"variant='pi3'.*needs variant / model_options"):
+        Pi3Geometry(weights_path=small_path)
+    with pytest.raises(ConfigError, match="model_options"):
+        Pi3Geometry(weights_path=small_path, model_options={"decoder_size": "small", "depth": 2})

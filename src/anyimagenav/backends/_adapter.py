@@ -290,8 +290,8 @@ class TorchGeometryAdapter(Generic[ConfigT]):
             model.load_state_dict(state)
         except RuntimeError as exc:
             raise BackendError(
-                f"weights do not fit {self._build_label(cfg)}: {exc}. A checkpoint of "
-                f"another size or variant needs {self.size_options} set to match it"
+                f"weights do not fit {self._build_label(cfg)} (a checkpoint of another size "
+                f"or variant needs {self.size_options} set to match it): {exc}"
             ) from exc
 
     def model_input_size(self, views: Sequence[GeometryView]) -> tuple[int, int]:
