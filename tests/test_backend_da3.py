@@ -10,6 +10,8 @@ the input size), everything else (backbone, hooks, depth head) running for real.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -189,3 +191,144 @@ def test_bfloat16_autocast_gives_rigid_finite_poses(net):
         np.einsum("nji,njk->nik", rot, rot), np.tile(np.eye(3), (2, 1, 1)), atol=1e-9
     )
     assert np.all(np.isfinite(pred.depth)) and pred.extras["rotation_repair"] >= 0.0
+
+
+class UpstreamIntrinsics(torch.nn.Module):
+    """The real network with its intrinsics replaced by a hand-made upstream-format K."""
+
+    def __init__(self, net, cx, cy):
+        super().__init__()
+        self.net = net
+        self.backbone, self.cam_dec = net.backbone, net.cam_dec
+        self.c = (cx, cy)
+
+    def forward(self, x, *a, **kw):
+        out = self.net(x, *a, **kw)
+        n = x.shape[1]
+        K = torch.tensor([[50.0, 0.0, self.c[0]], [0.0, 40.0, self.c[1]], [0.0, 0.0, 1.0]])
+        out.intrinsics = K.expand(1, n, 3, 3).clone()
+        out.extrinsics = torch.eye(4)[:3].expand(1, n, 3, 4).clone()
+        return out
+
+
+def test_camera_decoder_principal_point_moves_half_a_pixel(net):
+    # The camera decoder's K has cx = W/2, cy = H/2 with pixel j at u = j: ours is W/2 + 0.5.
+    model = UpstreamIntrinsics(net, W / 2, H / 2)
+    pred = DepthAnything3Geometry(model, resolution=None).infer(random_views(2))
+    for k in pred.intrinsics:
+        np.testing.assert_allclose([k.fx, k.fy, k.cx, k.cy], [50, 40, W / 2 + 0.5, H / 2 + 0.5])
+
+
+def test_ray_pose_path_is_passed_through(net):
+    model = UpstreamIntrinsics(net, 27.3, 20.1)
+    pred = DepthAnything3Geometry(model, resolution=None, use_ray_pose=True).infer(random_views(2))
+    for k in pred.intrinsics:
+        np.testing.assert_allclose([k.cx, k.cy], [27.3, 20.1], rtol=1e-6)
+
+
+def test_weights_of_a_small_preset_load_at_that_size(net, tmp_path):
+    from safetensors.torch import save_file
+
+    path = tmp_path / "model.safetensors"
+    # As hub checkpoints store it: the API wrapper's state, keys prefixed "model.".
+    save_file({f"model.{k}": v.clone() for k, v in net.state_dict().items()}, str(path))
+    views = random_views(2, seed=3)
+    want = DepthAnything3Geometry(net, resolution=None).infer(views)
+    got = DepthAnything3Geometry(weights_path=path, model_name="da3-small", resolution=None)
+    n_params = sum(p.numel() for p in got.model.parameters())
+    assert n_params == sum(p.numel() for p in net.parameters()) < 50_000_000
+    pred = got.infer(views)
+    np.testing.assert_allclose(pred.world_from_cam, want.world_from_cam, atol=1e-6)
+    np.testing.assert_allclose(pred.depth, want.depth, rtol=1e-5)
+    # Preset overrides change the network; a checkpoint that no longer fits says what to set.
+    with pytest.raises(BackendError, match="model_name / model_options"):
+        DepthAnything3Geometry(
+            weights_path=path, model_name="da3-small", model_options={"head": {"features": 32}}
+        )
+
+
+def test_model_options_errors(net):
+    with pytest.raises(ConfigError, match="model_options only apply"):
+        DepthAnything3Geometry(net, model_options={"head": {"features": 32}})
+    with pytest.raises(ConfigError, match="model_options must be a mapping"):
+        DepthAnything3Config(model_options=[("head", 1)])
+
+
+# Import name -> distribution, for the packages the wrapper's import closure needs.
+_DISTRIBUTIONS = {
+    "PIL": "pillow",
+    "huggingface_hub": "huggingface-hub",
+    "cv2": "opencv-python",
+    "imageio": "imageio",
+    "matplotlib": "matplotlib",
+    "tqdm": "tqdm",
+    "torchvision": "torchvision",
+    "trimesh": "trimesh",
+    "moviepy": "moviepy==1.0.3",
+    "pycolmap": "pycolmap",
+    "evo": "evo",
+    "plyfile": "plyfile",
+}
+_DA3_EXTRA = {"torch", "numpy", "omegaconf", "addict", "einops", "safetensors"}
+
+
+def _module_level_imports(start):
+    """Third-party top-level packages imported at module level by ``start``'s closure.
+
+    Reads the installed sources (nothing is imported); imports under ``try`` /
+    ``if`` are optional and left out, as are imports inside functions.
+    """
+    import ast
+    import importlib.util
+    import sys
+
+    root = Path(next(iter(importlib.util.find_spec("depth_anything_3").submodule_search_locations)))
+
+    def source(mod):
+        path = root.joinpath(*mod.split(".")[1:])
+        if (path / "__init__.py").is_file():
+            return path / "__init__.py", True
+        if path.with_suffix(".py").is_file():
+            return path.with_suffix(".py"), False
+        return None, False
+
+    seen, found, todo = set(), set(), [start]
+    while todo:
+        mod = todo.pop()
+        if mod in seen:
+            continue
+        seen.add(mod)
+        file, is_pkg = source(mod)
+        if file is None:
+            continue
+        for node in ast.parse(file.read_text(encoding="utf-8")).body:
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+                    base = base[: len(base) - (node.level - 1)]
+                    target = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    target = node.module or ""
+                names = [target] + [f"{target}.{a.name}" for a in node.names]
+            for name in names:
+                top = name.split(".")[0]
+                if top == "depth_anything_3":
+                    todo.append(name)
+                elif top not in sys.stdlib_module_names and top != "__future__":
+                    found.add(top)
+    return found
+
+
+def test_wrapper_requirements_are_exactly_what_its_imports_need():
+    from anyimagenav.backends.geometry.da3 import WRAPPER_REQUIREMENTS
+
+    needed = _module_level_imports("depth_anything_3.api") - _DA3_EXTRA
+    assert sorted(_DISTRIBUTIONS[m] for m in needed) == sorted(WRAPPER_REQUIREMENTS)
+    # The network the adapter builds needs nothing beyond the extra.
+    assert _module_level_imports("depth_anything_3.model.da3") <= _DA3_EXTRA
+    docs = (Path(__file__).parents[1] / "docs" / "backends.md").read_text()
+    for dist in WRAPPER_REQUIREMENTS:
+        assert dist in docs, dist

@@ -65,7 +65,6 @@ WRAPPER_REQUIREMENTS: tuple[str, ...] = (
     "imageio",
     "matplotlib",
     "tqdm",
-    "scipy",
     "torchvision",
     "trimesh",
     "moviepy==1.0.3",
