@@ -581,13 +581,14 @@ BUILT = []
 class VGGT(nn.Module):
     """Stands in for vggt.models.vggt.VGGT: sizes from the constructor, as upstream's."""
 
-    def __init__(self, img_size=518, patch_size=14, embed_dim=1024):
+    def __init__(self, img_size=518, patch_size=14, embed_dim=1024, enable_track=True):
         super().__init__()
         BUILT.append(embed_dim)
         self.aggregator = nn.Module()
         self.aggregator.patch_embed = nn.Linear(3 * patch_size * patch_size, embed_dim)
         self.aggregator.global_blocks = nn.ModuleList(nn.Linear(embed_dim, embed_dim) for _ in range(2))
         self.camera_head = nn.Linear(2 * embed_dim, 9)
+        self.track_head = nn.Linear(embed_dim, 2) if enable_track else None
 '''
 
 
@@ -628,3 +629,7 @@ def test_weights_of_another_size_build_that_size_only(fake_vggt_package, tmp_pat
         VGGTGeometry(weights_path=path, model_options={"width": 3})
     with pytest.raises(ConfigError, match="model_options only apply"):
         VGGTGeometry(small, model_options={"embed_dim": 16})
+    # A head switched off in model_options: the full checkpoint loads, without its keys.
+    lean = VGGTGeometry(weights_path=path, model_options={"embed_dim": 16, "enable_track": False})
+    assert lean.model.track_head is None
+    torch.testing.assert_close(lean.model.camera_head.weight, small.camera_head.weight)

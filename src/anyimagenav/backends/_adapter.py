@@ -257,8 +257,8 @@ class TorchGeometryAdapter(Generic[ConfigT]):
         opts = dict(cfg.model_options)
         return self.model_label + (f" with model_options={opts}" if opts else "")
 
-    def _prepare_state(self, state: dict[str, Any]) -> dict[str, Any]:
-        """Map a checkpoint's key names to the network's (identity by default)."""
+    def _prepare_state(self, state: dict[str, Any], model: Any) -> dict[str, Any]:
+        """Map a checkpoint's key names to the built network's (identity by default)."""
         return state
 
     def _pixel_budget(self) -> int | None:
@@ -285,7 +285,7 @@ class TorchGeometryAdapter(Generic[ConfigT]):
             ) from exc
 
     def _load_weights(self, model: Any, weights_path: str | Path, cfg: ConfigT) -> None:
-        state = self._prepare_state(load_weights(weights_path, sha256=cfg.weights_sha256))
+        state = self._prepare_state(load_weights(weights_path, sha256=cfg.weights_sha256), model)
         try:
             model.load_state_dict(state)
         except RuntimeError as exc:

@@ -163,7 +163,7 @@ class DepthAnything3Geometry(TorchGeometryAdapter[DepthAnything3Config]):
                 f"{cfg.model_name!r} network: {exc}"
             ) from exc
 
-    def _prepare_state(self, state: dict[str, Any]) -> dict[str, Any]:
+    def _prepare_state(self, state: dict[str, Any], model: Any) -> dict[str, Any]:
         # Hub checkpoints hold the API wrapper's state: strip its "model." prefix.
         if state and all(k.startswith("model.") for k in state):
             return {k[len("model.") :]: v for k, v in state.items()}

@@ -23,8 +23,10 @@ at commit 44b3afb, October 2025):
   centre-crops it to 518 when taller (portrait images); the adapter does the
   same with ``resolution`` for 518, maps intrinsics through the crop, and
   returns depth/confidence on the camera image with 0 outside the crop.
-- ``VGGT.__init__(img_size=518, patch_size=14, embed_dim=1024, ...)``:
-  ``model_options`` are passed to it when building from ``weights_path``.
+- ``VGGT.__init__(img_size=518, patch_size=14, embed_dim=1024,
+  enable_camera=True, enable_point=True, enable_depth=True, enable_track=True)``:
+  ``model_options`` are passed to it when building from ``weights_path``; a
+  head switched off there is left out of the checkpoint's keys.
 - The camera and depth heads run under ``torch.cuda.amp.autocast(enabled=False)``,
   which does nothing on the CPU; the adapter keeps them in float32 everywhere.
 - The world frame is camera 0's (only approximately identity) at an
@@ -127,7 +129,9 @@ class VGGTGeometry(TorchGeometryAdapter[VGGTConfig]):
     ``vggt.models.vggt.VGGT`` with weights loaded) or ``weights_path`` (a local
     ``model.safetensors`` or directory; nothing is downloaded). A checkpoint
     of another size is built with ``model_options`` (keywords of
-    ``VGGT.__init__``, e.g. ``{"img_size": 518, "embed_dim": 1024}``).
+    ``VGGT.__init__``, e.g. ``{"embed_dim": 1024}``); ``{"enable_track": False,
+    "enable_point": False}`` builds VGGT-1B without the two heads this adapter
+    does not use (the checkpoint's keys for them are skipped).
 
     ``attention_scores[k]`` is the mean attention of view 0's patch queries on
     view k's patches at the chosen global layer; ``feature_scores[k]`` the mean
@@ -159,6 +163,12 @@ class VGGTGeometry(TorchGeometryAdapter[VGGTConfig]):
     def _build(self, cfg: VGGTConfig) -> Any:
         vggt_mod = require("vggt.models.vggt", extra="vggt", purpose="Building VGGT")
         return self._construct(vggt_mod.VGGT, cfg)
+
+    def _prepare_state(self, state: dict[str, Any], model: Any) -> dict[str, Any]:
+        # A head switched off with model_options (enable_track=False, ...) is None on the
+        # model: drop its checkpoint keys, so the full VGGT-1B checkpoint still loads strictly.
+        off = {k.split(".", 1)[0] for k in state if getattr(model, k.split(".", 1)[0], 0) is None}
+        return {k: v for k, v in state.items() if k.split(".", 1)[0] not in off}
 
     def _check_model(self, model: Any, cfg: VGGTConfig) -> Any:
         if not hasattr(model, "aggregator"):
