@@ -423,3 +423,40 @@ def test_weights_build_the_variant_and_size_asked_for(fake_pi3_package, tmp_path
         Pi3Geometry(weights_path=small_path)
     with pytest.raises(ConfigError, match="model_options"):
         Pi3Geometry(weights_path=small_path, model_options={"decoder_size": "small", "depth": 2})
+
+
+# ------------------------------------------- the real upstream class, if present ---
+
+
+@pytest.mark.slow
+def test_real_pi3_float32_and_cpu_bfloat16():
+    """Upstream Pi3 (random weights): poses as upstream's, and bf16 on CPU runs.
+
+    Upstream alone fails under CPU bf16 autocast (``"lu_cpu" not implemented
+    for 'BFloat16'`` in the camera head); through the adapter the heads run in
+    float32. Random weights give point maps with no pinhole fit, so the
+    intrinsics fit is replaced by a fixed K here.
+    """
+    pi3_models = pytest.importorskip("pi3.models.pi3")
+    torch.manual_seed(0)
+    net = pi3_models.Pi3().eval()
+
+    class FixedK(Pi3Geometry):
+        def _intrinsics(self, local, conf):
+            return np.array([[30.0, 0.0, 21.0], [0.0, 30.0, 14.0], [0.0, 0.0, 1.0]])
+
+    rng = np.random.default_rng(0)
+    views = [GeometryView(rgb=rng.integers(0, 256, (28, 42, 3)).astype(np.uint8)) for _ in "ab"]
+    x = torch.stack([torch.from_numpy(v.rgb).permute(2, 0, 1).float() / 255 for v in views])
+    with torch.no_grad():
+        res = net(x[None])
+    poses = res["camera_poses"][0].double().numpy()
+    want = np.linalg.inv(poses[0]) @ poses
+    pred = FixedK(net, resolution=42).infer(views)
+    np.testing.assert_allclose(pred.world_from_cam, want, atol=1e-5)
+    np.testing.assert_allclose(pred.depth, res["local_points"][0, ..., 2].numpy(), rtol=1e-6)
+    with pytest.raises(NotImplementedError, match="lu_cpu"), torch.no_grad():
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            net(x[None])
+    half = FixedK(net, resolution=42, dtype="bfloat16").infer(views)
+    assert np.all(np.isfinite(half.world_from_cam)) and half.pose_valid.all()

@@ -245,8 +245,8 @@ def finish_prediction(
     k0 = intr[0]
     if not valid[0] or k0 is None:
         raise BackendError(
-            "the model could not pose the reference view 0"
-            + (f": {reasons[0]}" if 0 in reasons else "")
+            "the model could not pose the reference view 0: "
+            + reasons.get(0, "its output gives no pinhole camera (no usable intrinsics fit)")
         )
     intrinsics = tuple(
         k if k is not None else (v.intrinsics or k0.scaled(v.rgb.shape[1], v.rgb.shape[0]))

@@ -22,10 +22,12 @@ adapter relies on (checked against yyfz/Pi3 at commit 9fa3ddb, May 2026):
   last odd block's ``attn.q_norm`` / ``attn.k_norm`` (fused SDPA keeps no
   weights), feature scores from its output tokens.
 - Pi3X (``pi3.models.pi3x.Pi3X``) has the same outputs and decoder layout.
-- ``Pi3.__init__(pos_type="rope100", decoder_size="large")`` (``"small"``,
-  ``"base"``, ``"large"``) and ``Pi3X.__init__(ckpt=None, use_multimodal=True)``:
-  ``variant`` picks the class and ``model_options`` are its keywords when
-  building from ``weights_path``.
+- ``Pi3.__init__(pos_type="rope100", decoder_size="large")`` and
+  ``Pi3X.__init__(ckpt=None, use_multimodal=True)``: ``variant`` picks the
+  class and ``model_options`` are its keywords when building from
+  ``weights_path``. (Pi3's ``decoder_size="small"`` / ``"base"`` build but do
+  not run: the 1024-wide encoder tokens are concatenated with narrower
+  register tokens without a projection; checked here with the real class.)
 - The point, confidence and camera heads run under
   ``torch.amp.autocast(device_type="cuda", enabled=False)``, which does
   nothing on the CPU (the camera head's ``torch.det`` then fails in
@@ -85,7 +87,8 @@ class Pi3Geometry(TorchGeometryAdapter[Pi3Config]):
     weights, or any module with the same interface) or ``weights_path`` (a
     local ``model.safetensors``; nothing is downloaded), with ``variant`` and
     ``model_options`` saying which network the checkpoint is (e.g.
-    ``variant="pi3x"``, or ``model_options={"decoder_size": "small"}``).
+    ``variant="pi3x", model_options={"use_multimodal": False}`` for a Pi3X
+    checkpoint without the multimodal branch).
 
     ``depth`` is the z of ``local_points`` (model scale), ``depth_confidence``
     is ``sigmoid(conf)``; ``attention_scores`` / ``feature_scores`` follow
