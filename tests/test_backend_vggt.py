@@ -281,7 +281,7 @@ def test_scores_follow_robustvggt_and_hooks_are_removed():
 
 
 def test_attention_score_equals_brute_force_softmax():
-    from anyimagenav.backends._torch import reference_attention_scores
+    from anyimagenav.backends._scores import reference_attention_scores
 
     g = torch.Generator().manual_seed(0)
     n_views, tpv, start, heads, d = 3, 7, 2, 2, 4

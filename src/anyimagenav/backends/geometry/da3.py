@@ -44,13 +44,15 @@ import numpy as np
 from anyimagenav._optional import require
 from anyimagenav.backends._adapter import TorchGeometryAdapter, TorchGeometryConfig
 from anyimagenav.backends._multiview import RawMultiView
-from anyimagenav.backends._torch import (
-    IMAGENET_MEAN,
-    IMAGENET_STD,
+from anyimagenav.backends._scores import (
     QKCapture,
     capture_output,
     reference_attention_scores,
     reference_feature_scores,
+)
+from anyimagenav.backends._torch import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
     to_numpy,
     world_from_cam_from_extrinsics,
 )

@@ -44,12 +44,14 @@ import numpy as np
 from anyimagenav._optional import require
 from anyimagenav.backends._adapter import TorchGeometryAdapter, TorchGeometryConfig
 from anyimagenav.backends._multiview import RawMultiView
-from anyimagenav.backends._torch import (
+from anyimagenav.backends._scores import (
     QKCapture,
     capture_output,
-    recover_intrinsics_from_points,
     reference_attention_scores,
     reference_feature_scores,
+)
+from anyimagenav.backends._torch import (
+    recover_intrinsics_from_points,
     to_numpy,
 )
 from anyimagenav.errors import BackendError, ConfigError

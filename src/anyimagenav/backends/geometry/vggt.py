@@ -52,11 +52,13 @@ from numpy.typing import NDArray
 from anyimagenav._optional import is_available, require
 from anyimagenav.backends._adapter import TorchGeometryAdapter, TorchGeometryConfig
 from anyimagenav.backends._multiview import InputPlan, RawMultiView
-from anyimagenav.backends._torch import (
+from anyimagenav.backends._scores import (
     QKCapture,
     capture_output,
     reference_attention_scores,
     reference_feature_scores,
+)
+from anyimagenav.backends._torch import (
     to_numpy,
     world_from_cam_from_extrinsics,
 )
