@@ -633,3 +633,77 @@ def test_weights_of_another_size_build_that_size_only(fake_vggt_package, tmp_pat
     lean = VGGTGeometry(weights_path=path, model_options={"embed_dim": 16, "enable_track": False})
     assert lean.model.track_head is None
     torch.testing.assert_close(lean.model.camera_head.weight, small.camera_head.weight)
+
+
+def test_a_view_with_zero_fov_is_invalid_not_fatal():
+    class ZeroFov(FixedVGGT):
+        def forward(self, images):
+            out = super().forward(images)
+            out["pose_enc"][:, 1, 8] = 0.0  # fov_w = relu(...) = 0 -> fx = inf upstream
+            return out
+
+    pred = VGGTGeometry(ZeroFov(1.0, 1.2), resolution=56).infer(flat_views(3, 42, 56))
+    np.testing.assert_array_equal(pred.pose_valid, [True, False, True])
+    assert pred.extras["invalid_views"] == [1]
+    np.testing.assert_allclose(pred.intrinsics[2].cx, 28.5)
+
+
+# ------------------------------------------- the real upstream class, if present ---
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::FutureWarning")
+def test_real_vggt_against_its_own_decoding():
+    """Upstream VGGT (random weights; its fov outputs set to 1 rad): decoding, crop, bf16.
+
+    Poses and depth equal upstream's own ``pose_encoding_to_extri_intri`` output,
+    the principal point is upstream's + 0.5 px, a portrait image is centre-cropped
+    as ``mode="crop"`` does with intrinsics mapped through the crop, and under
+    CPU bf16 the heads run in float32 (upstream alone runs them in bf16).
+    """
+    vggt_models = pytest.importorskip("vggt.models.vggt")
+    from vggt.utils.pose_enc import pose_encoding_to_extri_intri
+
+    from anyimagenav.backends._torch import images_to_tensor
+
+    torch.manual_seed(0)
+    net = vggt_models.VGGT(enable_track=False, enable_point=False).eval()
+    with torch.no_grad():  # random fov outputs can be relu(x) = 0; 4 refinement steps x 0.25
+        net.camera_head.pose_branch.fc2.weight[7:] = 0.0
+        net.camera_head.pose_branch.fc2.bias[7:] = 0.25
+    views = flat_views(2, 28, 42, seed=3)
+    x = images_to_tensor(torch, [v.rgb for v in views], (42, 28))
+    with torch.no_grad():
+        res = net(x[None])
+    ext, K = pose_encoding_to_extri_intri(res["pose_enc"], (28, 42))
+    cam_from_world = np.tile(np.eye(4), (2, 1, 1))
+    cam_from_world[:, :3] = ext[0].double().numpy()
+    world_from_cam = np.linalg.inv(cam_from_world)
+    pred = VGGTGeometry(net, resolution=42).infer(views)
+    np.testing.assert_allclose(
+        pred.world_from_cam, np.linalg.inv(world_from_cam[0]) @ world_from_cam, atol=1e-5
+    )
+    for k, up in zip(pred.intrinsics, K[0].double().numpy()):
+        np.testing.assert_allclose(
+            [k.fx, k.fy, k.cx, k.cy], [up[0, 0], up[1, 1], up[0, 2] + 0.5, up[1, 2] + 0.5]
+        )
+    np.testing.assert_allclose(pred.depth, res["depth"][0, ..., 0].numpy(), rtol=1e-6)
+    # Portrait 42 x 70 at resolution 42: resample to 42 x 70, rows 14..55 go in.
+    tall = flat_views(2, 70, 42, seed=4)
+    pp = VGGTGeometry(net, resolution=42).infer(tall)
+    crop = images_to_tensor(torch, [v.rgb for v in tall], (42, 70))[:, :, 14:56]
+    with torch.no_grad():
+        res2 = net(crop[None])
+    _, K2 = pose_encoding_to_extri_intri(res2["pose_enc"], (42, 42))
+    up = K2[0, 0].double().numpy()
+    k = pp.intrinsics[0]
+    np.testing.assert_allclose([k.cx, k.cy], [up[0, 2] + 0.5, up[1, 2] + 0.5 + 14])
+    np.testing.assert_allclose(pp.depth[:, 14:56], res2["depth"][0, ..., 0].numpy(), rtol=1e-5)
+    assert not pp.depth[:, :14].any() and not pp.depth[:, 56:].any()
+    # bf16 on CPU: the heads compute in float32 through the adapter.
+    seen = []
+    net.camera_head.register_forward_hook(lambda _m, _i, o: seen.append(o[-1].dtype))
+    VGGTGeometry(net, resolution=42, dtype="bfloat16").infer(views)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        net(x[None])
+    assert seen == [torch.float32, torch.bfloat16]

@@ -352,6 +352,7 @@ class TorchGeometryAdapter(Generic[ConfigT]):
         ):
             for idx in chunks:
                 raw = self._run(images[idx].to(self._device))
+                _invalidate_bad_intrinsics(raw)
                 for name in ("world_from_cam", "K", "depth", "confidence", "attention", "feature"):
                     check_finite_output(name, getattr(raw, name))
                 if raw.world_from_cam.shape != (len(idx), 4, 4):
@@ -364,6 +365,22 @@ class TorchGeometryAdapter(Generic[ConfigT]):
                 results.append(raw)
         merged, _ = merge_chunks(len(checked), chunks, results)
         return finish_prediction(torch, merged, checked, plan, {"backend": self.name})
+
+
+def _invalidate_bad_intrinsics(raw: RawMultiView) -> None:
+    """Mark views whose predicted K is non-finite invalid (e.g. VGGT's fov = 0 gives fx = inf).
+
+    One view the model could not calibrate should not fail the whole call;
+    its K becomes a finite placeholder that is never used.
+    """
+    K = np.asarray(raw.K, dtype=np.float64)
+    if K.ndim != 3:
+        return
+    bad: NDArray[np.bool_] = np.asarray(~np.isfinite(K).all(axis=(1, 2)), dtype=bool)
+    if bad.any():
+        raw.K = np.where(bad[:, None, None], np.eye(3), K)
+        valid = np.ones(len(K), bool) if raw.valid is None else np.asarray(raw.valid, bool)
+        raw.valid = valid & ~bad
 
 
 # -------------------------------------------------------------- features ---
