@@ -116,8 +116,9 @@ def decode_pose_encoding(
     ext = np.concatenate([rot, t[:, :, None]], axis=2)
     h, w_px = image_hw
     K = np.zeros((enc.shape[0], 3, 3))
-    K[:, 0, 0] = (w_px / 2.0) / np.tan(fov_w / 2.0)
-    K[:, 1, 1] = (h / 2.0) / np.tan(fov_h / 2.0)
+    with np.errstate(divide="ignore"):  # fov = 0 gives fx = inf, as upstream's decoder does
+        K[:, 0, 0] = (w_px / 2.0) / np.tan(fov_w / 2.0)
+        K[:, 1, 1] = (h / 2.0) / np.tan(fov_h / 2.0)
     K[:, 0, 2] = w_px / 2.0
     K[:, 1, 2] = h / 2.0
     K[:, 2, 2] = 1.0
