@@ -97,6 +97,12 @@ class DepthAnything3Config(TorchGeometryConfig):
             raise ConfigError("model_name must be a non-empty preset name")
 
 
+def _cross_view_blocks(vit: Any) -> list[int]:
+    """Backbone blocks that attend across views: ``i >= alt_start`` with odd ``i``."""
+    alt = int(getattr(vit, "alt_start", -1))
+    return [i for i in range(len(vit.blocks)) if alt != -1 and i >= alt and i % 2 == 1]
+
+
 class DepthAnything3Geometry(TorchGeometryAdapter[DepthAnything3Config]):
     """Depth-Anything-3 multi-view poses and depth, re-anchored to view 0, with scores.
 
@@ -177,9 +183,7 @@ class DepthAnything3Geometry(TorchGeometryAdapter[DepthAnything3Config]):
         vit = getattr(getattr(model, "backbone", None), "pretrained", None)
         if vit is None or not hasattr(vit, "blocks"):
             raise ConfigError("model is not a DepthAnything3Net (no backbone.pretrained.blocks)")
-        alt = int(getattr(vit, "alt_start", -1))
-        cross = [i for i in range(len(vit.blocks)) if alt != -1 and i >= alt and i % 2 == 1]
-        if not cross:
+        if not _cross_view_blocks(vit):
             raise ConfigError(
                 "this Depth-Anything-3 model has no cross-view layers (a monocular preset?)"
             )
@@ -192,8 +196,7 @@ class DepthAnything3Geometry(TorchGeometryAdapter[DepthAnything3Config]):
 
     def _setup(self) -> None:
         self._vit = self.model.backbone.pretrained
-        alt = int(self._vit.alt_start)
-        self._cross_index = max(i for i in range(len(self._vit.blocks)) if i >= alt and i % 2 == 1)
+        self._cross_index = _cross_view_blocks(self._vit)[-1]
 
     def _run(self, images: Any) -> RawMultiView:
         torch = self._torch
