@@ -224,8 +224,12 @@ def test_round_trip_recovers_relative_poses_and_intrinsics(n):
     np.testing.assert_allclose(pred.world_from_cam[0], np.eye(4), atol=1e-12)
     for got, want in zip(pred.intrinsics, intr):
         assert (got.width, got.height) == (80, 60)
+        # Upstream's principal point (W'/2, H'/2) = (28, 21) at the 56 x 42 input has pixel j
+        # at u = j: (28.5, 21.5) in ours, (28.5 * 80 / 56, 21.5 * 60 / 42) on the camera.
         np.testing.assert_allclose(
-            [got.fx, got.fy, got.cx, got.cy], [want.fx, want.fy, 40, 30], rtol=1e-5
+            [got.fx, got.fy, got.cx, got.cy],
+            [want.fx, want.fy, 28.5 * 80 / 56, 21.5 * 60 / 42],
+            rtol=1e-5,
         )
     assert pred.frame == "view0"
     assert pred.depth.shape == (n, 60, 80) and pred.depth.dtype == np.float32
@@ -277,7 +281,7 @@ def test_scores_follow_robustvggt_and_hooks_are_removed():
 
 
 def test_attention_score_equals_brute_force_softmax():
-    from anyimagenav.backends._torch import reference_attention_scores
+    from anyimagenav.backends._scores import reference_attention_scores
 
     g = torch.Generator().manual_seed(0)
     n_views, tpv, start, heads, d = 3, 7, 2, 2, 4
@@ -368,10 +372,10 @@ def test_passes_the_conformance_check():
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
+from anyimagenav.backends._multiview import plan_chunks  # noqa: E402
 from anyimagenav.backends._torch import (  # noqa: E402
     fit_to_multiple,
     orthonormalize_poses,
-    plan_chunks,
     reanchor_to_view0,
     world_from_cam_from_extrinsics,
 )
@@ -433,3 +437,273 @@ def test_fit_to_multiple_hand_worked():
     # = 588 x 434 = 255192 px > 255000, and 42/31 is wider than 4:3, so 41 x 31 (as upstream).
     w, h = fit_to_multiple(640, 480, multiple=14, long_side=None, max_pixels=255_000)
     assert (w, h) == (574, 434) and w * h <= 255_000
+
+
+# ------------------------------------- upstream conventions, hand-made outputs ---
+
+
+class FixedVGGT(nn.Module):
+    """Hand-made upstream-format output: identity cameras, known FoVs, depth = 1 + 0.01 v'.
+
+    ``v'`` is the model-input row coordinate of each pixel centre (``i' + 0.5``),
+    so any bilinear resampling of the depth map is exact. Records the images it saw.
+    """
+
+    def __init__(self, fov_h: float, fov_w: float) -> None:
+        super().__init__()
+        self.aggregator = FakeAggregator()
+        self.fov = (fov_h, fov_w)
+        self.seen = []
+
+    def forward(self, images):
+        b, s, _, h, w = images.shape
+        self.seen.append(images.detach().clone())
+        self.aggregator(images)
+        enc = torch.zeros(b, s, 9)
+        enc[..., 6] = 1.0  # quaternion (0, 0, 0, 1): R = I, t = 0
+        enc[..., 7], enc[..., 8] = self.fov
+        rows = 1.0 + 0.01 * (torch.arange(h, dtype=torch.float32) + 0.5)
+        depth = rows.view(1, 1, h, 1, 1).expand(b, s, h, w, 1).clone()
+        return {"pose_enc": enc, "depth": depth, "depth_conf": depth[..., 0] + 1.0}
+
+
+def flat_views(n, h, w, seed=0):
+    rng = np.random.default_rng(seed)
+    return [GeometryView(rgb=rng.integers(0, 256, (h, w, 3)).astype(np.uint8)) for _ in range(n)]
+
+
+def test_principal_point_moves_half_a_pixel_from_upstream_convention():
+    fov_h, fov_w = math.radians(60), math.radians(75)
+    # 56 x 42 images at resolution 56: the model sees them unresampled.
+    pred = VGGTGeometry(FixedVGGT(fov_h, fov_w), resolution=56).infer(flat_views(2, 42, 56))
+    for k in pred.intrinsics:
+        # Upstream: fx = (W/2) / tan(fov_w/2), cx = W/2 with pixel j at u = j -> ours W/2 + 0.5.
+        np.testing.assert_allclose(
+            [k.fx, k.fy, k.cx, k.cy],
+            [28 / math.tan(fov_w / 2), 21 / math.tan(fov_h / 2), 28.5, 21.5],
+            rtol=1e-6,
+        )
+
+
+def test_portrait_images_follow_upstream_crop_mode():
+    from anyimagenav.backends._torch import images_to_tensor
+
+    fov_h, fov_w = math.radians(70), math.radians(70)
+    fake = FixedVGGT(fov_h, fov_w)
+    views = flat_views(2, 100, 60, seed=1)  # portrait: 60 wide, 100 tall
+    pred = VGGTGeometry(fake, resolution=56).infer(views)
+    # Width 56; height round(100 * 56 / 60 / 14) * 14 = 98 > 56 -> rows 21..76 (upstream's crop).
+    assert pred.extras["model_input_size"] == (56, 56)
+    assert pred.extras["model_resize"] == (56, 98)
+    assert pred.extras["model_crop_xy"] == (0, 21)
+    resized = images_to_tensor(torch, [v.rgb for v in views], (56, 98))
+    torch.testing.assert_close(fake.seen[0][0], resized[:, :, 21:77, :], rtol=0, atol=0)
+    # Intrinsics through the crop: ours at the crop (28.5, 28.5), + 21 rows, then x 60/56, 100/98.
+    f = 28 / math.tan(math.radians(35))
+    for k in pred.intrinsics:
+        assert (k.width, k.height) == (60, 100)
+        np.testing.assert_allclose(
+            [k.fx, k.fy, k.cx, k.cy],
+            [f * 60 / 56, f * 100 / 98, 28.5 * 60 / 56, (28.5 + 21) * 100 / 98],
+            rtol=1e-6,
+        )
+    # Depth back on the camera image: row i's centre is at v' = (i + 0.5) * 0.98 - 21 in the crop.
+    assert pred.depth.shape == (2, 100, 60) and pred.extras["depth_image_size"] == (60, 100)
+    v = (np.arange(100) + 0.5) * 0.98 - 21
+    inside = (v >= 0) & (v < 56)
+    assert not pred.depth[:, ~inside].any() and not pred.depth_confidence[:, ~inside].any()
+    interior = (v >= 0.5) & (v <= 55.5)
+    want = np.broadcast_to((1.0 + 0.01 * v[interior])[:, None], (interior.sum(), 60))
+    np.testing.assert_allclose(pred.depth[0][interior], want, rtol=1e-6)
+    np.testing.assert_allclose(pred.depth_confidence[1][interior], want + 1.0, rtol=1e-6)
+    # A ray through a camera pixel is the ray through the same point of the model input.
+    i, j = 50, 13
+    u_m, v_m = (j + 0.5) * 56 / 60, (i + 0.5) * 0.98 - 21
+    k = pred.intrinsics[0]
+    np.testing.assert_allclose(
+        [(j + 0.5 - k.cx) / k.fx, (i + 0.5 - k.cy) / k.fy],
+        [(u_m - 28.5) / f, (v_m - 28.5) / f],
+        atol=1e-12,
+    )
+
+
+def test_landscape_images_are_not_cropped():
+    pred = VGGTGeometry(FixedVGGT(1.0, 1.2), resolution=56).infer(flat_views(1, 60, 80))
+    assert pred.extras["model_input_size"] == (56, 42)
+    assert "model_crop_xy" not in pred.extras
+    assert np.all(pred.depth > 0)
+
+
+class HeadedVGGT(FixedVGGT):
+    """FixedVGGT whose pose goes through a ``camera_head`` module, as upstream's does."""
+
+    def __init__(self) -> None:
+        super().__init__(1.0, 1.2)
+        self.camera_head = nn.Linear(16, 9)
+        self.trunk_autocast, self.head_log = [], []
+        self.aggregator.register_forward_hook(
+            lambda *_: self.trunk_autocast.append(torch.is_autocast_enabled("cpu"))
+        )
+        self.camera_head.register_forward_hook(
+            lambda _m, inp, out: self.head_log.append(
+                (inp[0].dtype, out.dtype, torch.is_autocast_enabled("cpu"))
+            )
+        )
+
+    def forward(self, images):
+        out = super().forward(images)
+        tokens, _ = self.aggregator(images)
+        with torch.cuda.amp.autocast(enabled=False):  # upstream's guard: a no-op on the CPU
+            head = self.camera_head(tokens[-1][:, :, 0, :16])  # (B, S, 9)
+        out["pose_enc"] = out["pose_enc"] + 0.0 * head.float()
+        return out
+
+
+@pytest.mark.filterwarnings("ignore::FutureWarning")
+def test_bfloat16_on_cpu_keeps_the_heads_in_float32():
+    fake = HeadedVGGT()
+    pred = VGGTGeometry(fake, resolution=56, dtype="bfloat16").infer(flat_views(2, 42, 56))
+    assert fake.trunk_autocast and all(fake.trunk_autocast)  # the trunk ran under bf16 autocast
+    assert fake.head_log == [(torch.float32, torch.float32, False)]
+    np.testing.assert_allclose(pred.intrinsics[0].cx, 28.5)
+    # Outside infer, no hook is left on the head.
+    assert not fake.camera_head._forward_pre_hooks
+
+
+# ------------------------------------------------------- building from weights ---
+
+FAKE_VGGT_PACKAGE = '''
+import torch.nn as nn
+
+BUILT = []
+
+
+class VGGT(nn.Module):
+    """Stands in for vggt.models.vggt.VGGT: sizes from the constructor, as upstream's."""
+
+    def __init__(self, img_size=518, patch_size=14, embed_dim=1024, enable_track=True):
+        super().__init__()
+        BUILT.append(embed_dim)
+        self.aggregator = nn.Module()
+        self.aggregator.patch_embed = nn.Linear(3 * patch_size * patch_size, embed_dim)
+        self.aggregator.global_blocks = nn.ModuleList(nn.Linear(embed_dim, embed_dim) for _ in range(2))
+        self.camera_head = nn.Linear(2 * embed_dim, 9)
+        self.track_head = nn.Linear(embed_dim, 2) if enable_track else None
+'''
+
+
+@pytest.fixture
+def fake_vggt_package(tmp_path, monkeypatch):
+    import sys
+
+    pkg = tmp_path / "pkgs" / "vggt"
+    (pkg / "models").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "models" / "__init__.py").write_text("")
+    (pkg / "models" / "vggt.py").write_text(FAKE_VGGT_PACKAGE)
+    monkeypatch.syspath_prepend(str(tmp_path / "pkgs"))
+    for name in [m for m in sys.modules if m == "vggt" or m.startswith("vggt.")]:
+        monkeypatch.delitem(sys.modules, name)
+    import vggt.models.vggt as module
+
+    yield module
+    for name in [m for m in sys.modules if m == "vggt" or m.startswith("vggt.")]:
+        del sys.modules[name]
+
+
+def test_weights_of_another_size_build_that_size_only(fake_vggt_package, tmp_path):
+    safetensors_torch = pytest.importorskip("safetensors.torch")
+    torch.manual_seed(0)
+    small = fake_vggt_package.VGGT(embed_dim=16)
+    path = tmp_path / "model.safetensors"
+    safetensors_torch.save_file(small.state_dict(), str(path))
+    fake_vggt_package.BUILT.clear()
+    backend = VGGTGeometry(weights_path=path, model_options={"embed_dim": 16})
+    assert fake_vggt_package.BUILT == [16]  # no default-size model was built first
+    for name, value in small.state_dict().items():
+        torch.testing.assert_close(backend.model.state_dict()[name], value)
+    # The default size does not fit, and the message says which option to set.
+    with pytest.raises(BackendError, match="model_options"):
+        VGGTGeometry(weights_path=path)
+    with pytest.raises(ConfigError, match="model_options"):
+        VGGTGeometry(weights_path=path, model_options={"width": 3})
+    with pytest.raises(ConfigError, match="model_options only apply"):
+        VGGTGeometry(small, model_options={"embed_dim": 16})
+    # A head switched off in model_options: the full checkpoint loads, without its keys.
+    lean = VGGTGeometry(weights_path=path, model_options={"embed_dim": 16, "enable_track": False})
+    assert lean.model.track_head is None
+    torch.testing.assert_close(lean.model.camera_head.weight, small.camera_head.weight)
+
+
+def test_a_view_with_zero_fov_is_invalid_not_fatal():
+    class ZeroFov(FixedVGGT):
+        def forward(self, images):
+            out = super().forward(images)
+            out["pose_enc"][:, 1, 8] = 0.0  # fov_w = relu(...) = 0 -> fx = inf upstream
+            return out
+
+    pred = VGGTGeometry(ZeroFov(1.0, 1.2), resolution=56).infer(flat_views(3, 42, 56))
+    np.testing.assert_array_equal(pred.pose_valid, [True, False, True])
+    assert pred.extras["invalid_views"] == [1]
+    np.testing.assert_allclose(pred.intrinsics[2].cx, 28.5)
+
+
+# ------------------------------------------- the real upstream class, if present ---
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::FutureWarning")
+def test_real_vggt_against_its_own_decoding():
+    """Upstream VGGT (random weights; its fov outputs set to 1 rad): decoding, crop, bf16.
+
+    Poses and depth equal upstream's own ``pose_encoding_to_extri_intri`` output,
+    the principal point is upstream's + 0.5 px, a portrait image is centre-cropped
+    as ``mode="crop"`` does with intrinsics mapped through the crop, and under
+    CPU bf16 the heads run in float32 (upstream alone runs them in bf16).
+    """
+    vggt_models = pytest.importorskip("vggt.models.vggt")
+    from vggt.utils.pose_enc import pose_encoding_to_extri_intri
+
+    from anyimagenav.backends._torch import images_to_tensor
+
+    torch.manual_seed(0)
+    net = vggt_models.VGGT(enable_track=False, enable_point=False).eval()
+    with torch.no_grad():  # random fov outputs can be relu(x) = 0; 4 refinement steps x 0.25
+        net.camera_head.pose_branch.fc2.weight[7:] = 0.0
+        net.camera_head.pose_branch.fc2.bias[7:] = 0.25
+    views = flat_views(2, 28, 42, seed=3)
+    x = images_to_tensor(torch, [v.rgb for v in views], (42, 28))
+    with torch.no_grad():
+        res = net(x[None])
+    ext, K = pose_encoding_to_extri_intri(res["pose_enc"], (28, 42))
+    cam_from_world = np.tile(np.eye(4), (2, 1, 1))
+    cam_from_world[:, :3] = ext[0].double().numpy()
+    world_from_cam = np.linalg.inv(cam_from_world)
+    pred = VGGTGeometry(net, resolution=42).infer(views)
+    np.testing.assert_allclose(
+        pred.world_from_cam, np.linalg.inv(world_from_cam[0]) @ world_from_cam, atol=1e-5
+    )
+    for k, up in zip(pred.intrinsics, K[0].double().numpy()):
+        np.testing.assert_allclose(
+            [k.fx, k.fy, k.cx, k.cy], [up[0, 0], up[1, 1], up[0, 2] + 0.5, up[1, 2] + 0.5]
+        )
+    np.testing.assert_allclose(pred.depth, res["depth"][0, ..., 0].numpy(), rtol=1e-6)
+    # Portrait 42 x 70 at resolution 42: resample to 42 x 70, rows 14..55 go in.
+    tall = flat_views(2, 70, 42, seed=4)
+    pp = VGGTGeometry(net, resolution=42).infer(tall)
+    crop = images_to_tensor(torch, [v.rgb for v in tall], (42, 70))[:, :, 14:56]
+    with torch.no_grad():
+        res2 = net(crop[None])
+    _, K2 = pose_encoding_to_extri_intri(res2["pose_enc"], (42, 42))
+    up = K2[0, 0].double().numpy()
+    k = pp.intrinsics[0]
+    np.testing.assert_allclose([k.cx, k.cy], [up[0, 2] + 0.5, up[1, 2] + 0.5 + 14])
+    np.testing.assert_allclose(pp.depth[:, 14:56], res2["depth"][0, ..., 0].numpy(), rtol=1e-5)
+    assert not pp.depth[:, :14].any() and not pp.depth[:, 56:].any()
+    # bf16 on CPU: the heads compute in float32 through the adapter.
+    seen = []
+    net.camera_head.register_forward_hook(lambda _m, _i, o: seen.append(o[-1].dtype))
+    VGGTGeometry(net, resolution=42, dtype="bfloat16").infer(views)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        net(x[None])
+    assert seen == [torch.float32, torch.bfloat16]
