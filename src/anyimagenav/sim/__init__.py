@@ -4,7 +4,8 @@ procedural scenes, navigability, episodes, and the optional Habitat and Gymnasiu
 Example (runs on any CPU; ~1 s to build the scene)::
 
     from anyimagenav.sim import (
-        DiscreteAction, MeshSimulator, ProceduralScene, SimConfig, generate_episodes,
+        DiscreteAction, MeshSimulator, NoiseConfig, ProceduralScene, SimConfig,
+        generate_episodes,
     )
     scene = ProceduralScene(seed=0)                # or load_scene("apartment.glb")
     episodes = generate_episodes(scene, "imagenav", count=3, seed=0)
@@ -12,6 +13,7 @@ Example (runs on any CPU; ~1 s to build the scene)::
     obs = sim.reset(episodes[0])                   # Observation(rgb, depth_m, world_from_cam, ...)
     goal = sim.goal_image()                        # GoalImage(rgb, intrinsics, world_from_cam_gt)
     obs = sim.step(DiscreteAction.MOVE_FORWARD)    # obs.collided per Habitat's rule
+    noisy = SimConfig(noise=NoiseConfig.preset("standard"))  # habitat-like sensor/motion noise
 
 Importing this package loads no heavy dependency (open3d, cv2, skfmm are
 imported when a simulator, scene or grid is built). Processes that do
@@ -34,6 +36,7 @@ from anyimagenav.sim.base import (
 from anyimagenav.sim.episode import (
     DIFFICULTY_RANGES_M,
     Episode,
+    GoalCameraConfig,
     ImageNavEpisode,
     InstanceImageNavEpisode,
     TaskSettings,
@@ -57,7 +60,19 @@ from anyimagenav.sim.goal_photo import (
 from anyimagenav.sim.habitat_episodes import habitat_imagenav_goal_yaw, read_habitat_episodes
 from anyimagenav.sim.mesh_builder import MeshBuilder
 from anyimagenav.sim.mesh_sim import MeshSimulator, move_body
+from anyimagenav.sim.motion_noise import Odometry, sample_discrete_motion, sample_move_by
 from anyimagenav.sim.navigability import Navigability, detect_floor_z, navigability_for
+from anyimagenav.sim.noise import (
+    LOCOBOT_NOISE_MODELS,
+    NOISE_LEVELS,
+    ActuationNoiseConfig,
+    DepthNoiseConfig,
+    NoiseConfig,
+    OdometryNoiseConfig,
+    RgbNoiseConfig,
+    noise_config_from,
+    noise_rng,
+)
 from anyimagenav.sim.procedural import ProceduralScene, ProceduralSceneConfig
 from anyimagenav.sim.raycast import RaycastRenderer
 from anyimagenav.sim.scene import Scene, SceneObject, SceneRef
@@ -67,17 +82,28 @@ from anyimagenav.sim.scene_io import (
     scene_cache_dir,
     scene_from_ref,
 )
+from anyimagenav.sim.sensor_noise import (
+    RgbNoise,
+    apply_depth_noise,
+    apply_exposure_white_balance,
+    motion_blur,
+)
 from anyimagenav.sim.threads import blas_threads, limited_blas_threads, set_blas_threads
 
 __all__ = [
     "DEFAULT_GOAL_HFOV_DEG",
     "DIFFICULTY_RANGES_M",
     "EPISODE_SCHEMA",
+    "LOCOBOT_NOISE_MODELS",
+    "NOISE_LEVELS",
     "SUPPORTED_SUFFIXES",
+    "ActuationNoiseConfig",
     "AgentBodyConfig",
     "AgentState",
+    "DepthNoiseConfig",
     "DiscreteAction",
     "Episode",
+    "GoalCameraConfig",
     "GoalImage",
     "ImageNavEpisode",
     "InstanceImageNavEpisode",
@@ -85,9 +111,14 @@ __all__ = [
     "MeshSimulator",
     "MoveBy",
     "Navigability",
+    "NoiseConfig",
+    "Odometry",
+    "OdometryNoiseConfig",
     "ProceduralScene",
     "ProceduralSceneConfig",
     "RaycastRenderer",
+    "RgbNoise",
+    "RgbNoiseConfig",
     "Scene",
     "SceneObject",
     "SceneRef",
@@ -95,6 +126,8 @@ __all__ = [
     "SimConfig",
     "Simulator",
     "TaskSettings",
+    "apply_depth_noise",
+    "apply_exposure_white_balance",
     "blas_threads",
     "camera_world_from_cam",
     "check_action",
@@ -111,10 +144,15 @@ __all__ = [
     "load_goal_photo",
     "load_scene",
     "make_episode",
+    "motion_blur",
     "move_body",
     "navigability_for",
+    "noise_config_from",
+    "noise_rng",
     "read_habitat_episodes",
     "resolve_move_by",
+    "sample_discrete_motion",
+    "sample_move_by",
     "save_episodes",
     "scene_cache_dir",
     "scene_from_ref",

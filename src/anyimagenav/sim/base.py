@@ -24,6 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from anyimagenav._validate import as_pose, check_image
 from anyimagenav.actions import AgentAction, DiscreteAction, MoveBy
 from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav.sim.noise import NoiseConfig
 from anyimagenav.types import CameraIntrinsics, Observation
 
 if TYPE_CHECKING:
@@ -153,13 +154,20 @@ class SimConfig:
     step_time_s: float = 0.1
     """Simulated time per step, for :attr:`Observation.timestamp_s`."""
     seed: int = 0
-    """Seed of the depth noise (combined with the episode id at ``reset``)."""
+    """Seed of every noise model (combined with the episode id at ``reset``)."""
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    """Sensor and motion noise models (:mod:`anyimagenav.sim.noise`); all off by default.
+    ``NoiseConfig.preset("standard")`` gives habitat-like noise."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.sensor, SensorConfig):
             raise ConfigError("SimConfig.sensor must be a SensorConfig")
         if not isinstance(self.body, AgentBodyConfig):
             raise ConfigError("SimConfig.body must be an AgentBodyConfig")
+        if not isinstance(self.noise, NoiseConfig):
+            raise ConfigError(
+                "SimConfig.noise must be a NoiseConfig (NoiseConfig.preset('standard'), ...)"
+            )
         _check_range("SimConfig", "forward_step_m", self.forward_step_m, 1e-3, 5.0)
         _check_range("SimConfig", "turn_deg", self.turn_deg, 0.01, 180.0)
         _check_range("SimConfig", "look_deg", self.look_deg, 0.01, 90.0)

@@ -29,6 +29,7 @@ from anyimagenav.types import CameraIntrinsics
 __all__ = [
     "DIFFICULTY_RANGES_M",
     "Episode",
+    "GoalCameraConfig",
     "ImageNavEpisode",
     "InstanceImageNavEpisode",
     "TaskSettings",
@@ -53,6 +54,64 @@ def difficulty_of(geodesic_m: float) -> str:
 
 
 @dataclass(frozen=True, slots=True)
+class GoalCameraConfig:
+    """The camera that takes an ImageNav goal photo, when it is not the agent's own.
+
+    habitat-lab's ImageNav renders the goal with the agent's camera; a goal photo from
+    a person or another robot has its own field of view, height and colour rendering.
+    ``hfov_deg`` and ``height_m`` shape ImageNav episodes at generation
+    (:func:`~anyimagenav.sim.generate_episodes`: the goal pose and intrinsics are stored
+    in the episode); Instance ImageNav goals draw their own hfov and height per episode
+    and ignore them. ``exposure_ev`` and ``white_balance_rgb`` are applied by the
+    simulator when it renders the goal photo of either task.
+    """
+
+    hfov_deg: float | None = None
+    """Goal camera horizontal field of view in degrees; None: the agent's."""
+    height_m: float | None = None
+    """Goal camera height above the floor in metres; None: the agent's camera height."""
+    exposure_ev: float = 0.0
+    """Exposure of the goal photo relative to the rendering, in stops (+1 = twice as bright)."""
+    white_balance_rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """Per-channel gains of the goal photo (red, green, blue)."""
+
+    def __post_init__(self) -> None:
+        if self.hfov_deg is not None and not (
+            isinstance(self.hfov_deg, (int, float)) and 1.0 <= self.hfov_deg <= 170.0
+        ):
+            raise ConfigError(
+                f"GoalCameraConfig.hfov_deg must be in [1, 170] or None, got {self.hfov_deg!r}"
+            )
+        if self.height_m is not None and not (
+            isinstance(self.height_m, (int, float)) and 0.0 <= self.height_m <= 10.0
+        ):
+            raise ConfigError(
+                f"GoalCameraConfig.height_m must be in [0, 10] or None, got {self.height_m!r}"
+            )
+        if not (isinstance(self.exposure_ev, (int, float)) and abs(self.exposure_ev) <= 10):
+            raise ConfigError(
+                f"GoalCameraConfig.exposure_ev must be in [-10, 10], got {self.exposure_ev!r}"
+            )
+        wb = self.white_balance_rgb
+        try:
+            gains = tuple(float(g) for g in wb)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(
+                f"GoalCameraConfig.white_balance_rgb must be 3 numbers, got {wb!r}"
+            ) from exc
+        if len(gains) != 3 or not all(math.isfinite(g) and 0 < g <= 10 for g in gains):
+            raise ConfigError(
+                f"GoalCameraConfig.white_balance_rgb must be 3 gains in (0, 10], got {wb!r}"
+            )
+        object.__setattr__(self, "white_balance_rgb", gains)
+
+    @property
+    def is_default(self) -> bool:
+        """True for the agent's own camera with unchanged colours."""
+        return self == GoalCameraConfig()
+
+
+@dataclass(frozen=True, slots=True)
 class TaskSettings:
     """Task settings pinned with every episode (habitat-lab's defaults drift)."""
 
@@ -62,6 +121,8 @@ class TaskSettings:
     """STOP within this 2-D distance of the goal camera counts as success."""
     max_steps: int = 500
     """Step budget (Instance ImageNav v1 uses 1000)."""
+    goal_camera: GoalCameraConfig = field(default_factory=GoalCameraConfig)
+    """The camera of the goal photo (default: the agent's own, as habitat-lab's ImageNav)."""
 
     def __post_init__(self) -> None:
         if self.task not in ("imagenav", "instance_imagenav"):
@@ -72,6 +133,8 @@ class TaskSettings:
             raise ConfigError("TaskSettings.success_distance_m must be > 0")
         if not (isinstance(self.max_steps, int) and self.max_steps > 0):
             raise ConfigError("TaskSettings.max_steps must be a positive integer")
+        if not isinstance(self.goal_camera, GoalCameraConfig):
+            raise ConfigError("TaskSettings.goal_camera must be a GoalCameraConfig")
 
     @classmethod
     def for_task(cls, task: str) -> TaskSettings:

@@ -15,6 +15,7 @@ import numpy as np
 
 from anyimagenav.errors import ConfigError
 from anyimagenav.sim.episode import (
+    GoalCameraConfig,
     ImageNavEpisode,
     InstanceImageNavEpisode,
     TaskSettings,
@@ -109,6 +110,20 @@ EPISODE_SCHEMA: dict[str, Any] = {
                         "properties": {
                             "success_distance_m": {"type": "number"},
                             "max_steps": {"type": "integer"},
+                            "goal_camera": {
+                                "type": "object",
+                                "properties": {
+                                    "hfov_deg": {"type": ["number", "null"]},
+                                    "height_m": {"type": ["number", "null"]},
+                                    "exposure_ev": {"type": "number"},
+                                    "white_balance_rgb": {
+                                        "type": "array",
+                                        "items": {"type": "number"},
+                                        "minItems": 3,
+                                        "maxItems": 3,
+                                    },
+                                },
+                            },
                         },
                     },
                     "object_id": {"type": "string"},
@@ -150,6 +165,14 @@ def episode_to_dict(ep: ImageNavEpisode) -> dict[str, Any]:
         },
         "info": dict(ep.info),
     }
+    gc = ep.settings.goal_camera
+    if not gc.is_default:
+        out["settings"]["goal_camera"] = {
+            "hfov_deg": gc.hfov_deg,
+            "height_m": gc.height_m,
+            "exposure_ev": gc.exposure_ev,
+            "white_balance_rgb": list(gc.white_balance_rgb),
+        }
     if ep.goal_image_path is not None:
         out["goal_image_path"] = ep.goal_image_path
     if isinstance(ep, InstanceImageNavEpisode):
@@ -196,6 +219,7 @@ def episode_from_dict(d: Any, where: str = "episode") -> ImageNavEpisode:
         task=task,
         success_distance_m=float(s.get("success_distance_m", 1.0)),
         max_steps=int(s.get("max_steps", 1000 if task == "instance_imagenav" else 500)),
+        goal_camera=goal_camera_from_dict(s.get("goal_camera"), f"{where}: settings.goal_camera"),
     )
     common: dict[str, Any] = {
         "episode_id": str(d["episode_id"]),
@@ -225,6 +249,32 @@ def episode_from_dict(d: Any, where: str = "episode") -> ImageNavEpisode:
             object_center_xyz=None if c is None else (float(c[0]), float(c[1]), float(c[2])),
         )
     except (ValueError, TypeError) as exc:
+        raise ConfigError(f"{where}: {exc}") from exc
+
+
+def goal_camera_from_dict(d: Any, where: str = "goal_camera") -> GoalCameraConfig:
+    """A :class:`~anyimagenav.sim.episode.GoalCameraConfig` from its JSON object (None: default).
+
+    Raises:
+        ConfigError: Not an object, unknown keys or invalid values (the message starts
+            with ``where``).
+    """
+    if d is None:
+        return GoalCameraConfig()
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where}: expected a JSON object, got {d!r}")
+    valid = {"hfov_deg", "height_m", "exposure_ev", "white_balance_rgb"}
+    unknown = sorted(set(d) - valid)
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown keys {unknown}; valid keys: {', '.join(sorted(valid))}"
+        )
+    kw = dict(d)
+    if "white_balance_rgb" in kw and isinstance(kw["white_balance_rgb"], list):
+        kw["white_balance_rgb"] = tuple(kw["white_balance_rgb"])
+    try:
+        return GoalCameraConfig(**kw)
+    except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from exc
 
 

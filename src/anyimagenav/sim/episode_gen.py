@@ -1,7 +1,8 @@
 """Sampling ImageNav and Instance ImageNav episodes in a scene.
 
 ImageNav goals are photos taken by the agent's own camera at a navigable
-point with a random heading. Instance ImageNav goals are photos of one object
+point with a random heading (or by the camera of ``settings.goal_camera``: its
+own hfov and height). Instance ImageNav goals are photos of one object
 instance taken by a different camera: hfov in [60, 120] degrees, height
 0.8-1.5 m, small pitch, 1-2.5 m away (as the HM3D Instance ImageNav dataset).
 """
@@ -55,8 +56,8 @@ def generate_episodes(
 ) -> list[ImageNavEpisode]:
     """Sample episodes in ``scene``, cycling through ``difficulties``.
 
-    ImageNav goals use the agent's camera (``sim_config.sensor``) at a
-    navigable point with a random heading, kept only if the view is open
+    ImageNav goals use the agent's camera (``sim_config.sensor``), or the hfov and
+    height of ``settings.goal_camera`` where it sets them, at a navigable point with a random heading, kept only if the view is open
     (75 % of pixels see farther than 0.8 m) and informative (an object covers
     3 % of it, or the median depth exceeds 2.5 m). Instance ImageNav goals look at an
     object from a navigable view point 1-2.5 m away with their own hfov in
@@ -109,7 +110,7 @@ def generate_episodes(
         made: ImageNavEpisode | None = None
         for _ in range(max_tries):
             if task == "imagenav":
-                goal = _imagenav_goal(rng, nav, comp, renderer, cfg)
+                goal = _imagenav_goal(rng, nav, comp, renderer, cfg, task_settings)
             else:
                 goal = _instance_goal(rng, nav, comp, renderer, scene, inst, instance_goal_size)
             if goal is None:
@@ -163,14 +164,18 @@ def _imagenav_goal(
     comp: NDArray[np.bool_],
     renderer: Any,
     cfg: SimConfig,
+    settings: TaskSettings,
 ) -> tuple[NDArray[np.float64], CameraIntrinsics, int] | None:
+    gc = settings.goal_camera
+    hfov = cfg.sensor.hfov_deg if gc.hfov_deg is None else float(gc.hfov_deg)
+    height = cfg.sensor.height_m if gc.height_m is None else float(gc.height_m)
     xy = nav.sample_cells(rng, comp, 1)[0]
     z = float(nav.floor_at(xy[None, :])[0])
     yaw = float(rng.uniform(-math.pi, math.pi))
-    pose = camera_world_from_cam([xy[0], xy[1], z + cfg.sensor.height_m], yaw, 0.0)
+    pose = camera_world_from_cam([xy[0], xy[1], z + height], yaw, 0.0)
     # Reject uninformative goal photos: most of a low-resolution depth must be open
     # (not a nearby wall), and the view must show an object or reach far.
-    probe = CameraIntrinsics.from_hfov(32, 32, cfg.sensor.hfov_deg)
+    probe = CameraIntrinsics.from_hfov(32, 32, hfov)
     _, depth, prim = renderer.render(pose, probe, mipmap=False)
     if float(np.mean(np.isfinite(depth) & (depth > 0.8))) < 0.75:
         return None
@@ -179,7 +184,8 @@ def _imagenav_goal(
     objects[hit] = renderer.scene.tri_object[prim[hit]] >= 0
     if float(objects.mean()) < 0.03 and float(np.median(depth[hit])) < 2.5:
         return None
-    return pose, cfg.sensor.intrinsics, -1
+    intr = CameraIntrinsics.from_hfov(cfg.sensor.width, cfg.sensor.height, hfov)
+    return pose, intr, -1
 
 
 def _instance_goal(

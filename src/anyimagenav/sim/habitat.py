@@ -134,6 +134,12 @@ class HabitatSimulator:
     def __init__(
         self, scene_path: str, config: SimConfig | None = None, *, gpu_device_id: int = 0
     ) -> None:
+        if config is not None and not config.noise.is_clean:
+            raise ConfigError(
+                "HabitatSimulator does not apply SimConfig.noise (the built-in MeshSimulator "
+                "does); use habitat-sim's own noise models (RedwoodDepthNoiseModel, "
+                "PyRobotNoisyActuationSpec) or leave config.noise clean"
+            )
         hs = require("habitat_sim", extra="habitat", purpose="HabitatSimulator")
         # numpy-quaternion ships with habitat-sim; its quaternion type is the agent rotation.
         self._quat = require("quaternion", extra="habitat", purpose="HabitatSimulator").quaternion

@@ -15,6 +15,13 @@ the start point); an episode whose goal lies on another storey (a few
 multi-storey Gibson episodes cross stairs) is rejected at ``reset``. Texture
 lookup is nearest-texel within the chosen mip level (no bilinear or
 anisotropic filtering); there are no shadows, lights or reflections.
+
+Noise (``SimConfig.noise``, off by default; :mod:`anyimagenav.sim.noise`): the agent's
+observations get the depth and RGB models, its motions the actuation model, and its
+``Observation.world_from_cam`` the drifting odometry; the ground-truth accessors
+(``agent_world_from_cam``, ``state``) and :meth:`MeshSimulator.render` stay exact. The
+goal photo gets only the episode's goal-camera exposure and white balance
+(``TaskSettings.goal_camera``).
 """
 
 from __future__ import annotations
@@ -37,11 +44,26 @@ from anyimagenav.sim.base import (
     check_action,
     resolve_move_by,
 )
-from anyimagenav.sim.episode import Episode
+from anyimagenav.sim.episode import Episode, GoalCameraConfig
 from anyimagenav.sim.goal_photo import load_goal_photo
+from anyimagenav.sim.motion_noise import (
+    BodyMotion,
+    Odometry,
+    sample_discrete_motion,
+    sample_move_by,
+)
 from anyimagenav.sim.navigability import Navigability, navigability_for
+from anyimagenav.sim.noise import (
+    STREAM_ACTUATION,
+    STREAM_DEPTH,
+    STREAM_ODOMETRY,
+    STREAM_RGB,
+    ActuationNoiseConfig,
+    noise_rng,
+)
 from anyimagenav.sim.raycast import RaycastRenderer
 from anyimagenav.sim.scene import Scene, SceneRef
+from anyimagenav.sim.sensor_noise import RgbNoise, apply_depth_noise, apply_exposure_white_balance
 from anyimagenav.types import CameraIntrinsics, Observation
 
 __all__ = ["MeshSimulator", "move_body"]
@@ -185,6 +207,12 @@ class MeshSimulator:
         self._step = 0
         self._stopped = False
         self._rng = np.random.default_rng(self.config.seed)
+        noise = self.config.noise
+        self._rgb_noise = RgbNoise(noise.rgb) if noise.rgb is not None else None
+        self._odometry = Odometry(noise.odometry) if noise.odometry is not None else None
+        self._depth_rng = noise_rng(self.config.seed, "", STREAM_DEPTH)
+        self._act_rng = noise_rng(self.config.seed, "", STREAM_ACTUATION)
+        self._goal_camera = GoalCameraConfig()
 
     # ------------------------------------------------------------------ ground truth
     @property
@@ -244,9 +272,49 @@ class MeshSimulator:
             depth[depth < 0] = 0.0
         return depth
 
-    def _observe(self, collided: bool) -> Observation:
-        pose = self.agent_world_from_cam()
-        rgb, depth = self.render(pose)
+    def _start_noise(self, episode_id: str) -> None:
+        # One generator per model, from (seed, episode id): the same episode gets the same
+        # noise in any worker, and one model's draws do not depend on another being on.
+        seed = self.config.seed
+        self._depth_rng = noise_rng(seed, episode_id, STREAM_DEPTH)
+        self._act_rng = noise_rng(seed, episode_id, STREAM_ACTUATION)
+        if self._rgb_noise is not None:
+            self._rgb_noise.reset(noise_rng(seed, episode_id, STREAM_RGB))
+        if self._odometry is not None:
+            st = self.state
+            self._odometry.reset(
+                st.position_xyz[:2], st.yaw_rad, noise_rng(seed, episode_id, STREAM_ODOMETRY)
+            )
+
+    def _observe(
+        self, collided: bool, motion: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    ) -> Observation:
+        """The agent's observation; ``motion`` is the step's true (dyaw, dpitch, distance)."""
+        true_pose = self.agent_world_from_cam()
+        noise = self.config.noise
+        if noise.depth is None:
+            rgb, depth = self.render(true_pose)
+        else:
+            sc = self.config.sensor
+            rgb, depth, _ = self.renderer.render(
+                true_pose, self.intrinsics, mipmap=sc.mipmap, supersample=sc.supersample
+            )
+            depth = self._postprocess_depth(apply_depth_noise(depth, noise.depth, self._depth_rng))
+        if self._rgb_noise is not None:
+            rgb = self._rgb_noise.apply(
+                rgb,
+                self.intrinsics,
+                dyaw_rad=motion[0],
+                dpitch_rad=motion[1],
+                forward_m=motion[2],
+            )
+        pose = true_pose
+        if self._odometry is not None:
+            # The pose sensor's estimate; the ground truth stays in agent_world_from_cam.
+            st = self.state
+            odo = self._odometry
+            z = st.position_xyz[2] + self.config.sensor.height_m
+            pose = camera_world_from_cam([odo.xy[0], odo.xy[1], z], odo.yaw_rad, st.pitch_rad)
         return Observation(
             rgb=rgb,
             depth_m=depth,
@@ -334,6 +402,12 @@ class MeshSimulator:
         self._rng = np.random.default_rng(
             [self.config.seed, zlib.crc32(str(episode.episode_id).encode())]
         )
+        self._start_noise(str(episode.episode_id))
+        settings = getattr(episode, "settings", None)
+        goal_camera = getattr(settings, "goal_camera", None)
+        self._goal_camera = (
+            goal_camera if isinstance(goal_camera, GoalCameraConfig) else GoalCameraConfig()
+        )
         photo = getattr(episode, "goal_image_path", None)
         if photo is not None:
             # The user's own photo: read it now, so a bad file fails at reset.
@@ -372,6 +446,8 @@ class MeshSimulator:
         self._episode, self._goal, self._goal_spec = None, None, None
         self._step, self._stopped = 0, False
         self._rng = np.random.default_rng(self.config.seed)
+        self._start_noise("")
+        self._goal_camera = GoalCameraConfig()
         return self._observe(False)
 
     def goal_image(self) -> GoalImage:
@@ -388,6 +464,9 @@ class MeshSimulator:
             rgb, _, _ = self.renderer.render(
                 pose, intr, mipmap=sc.mipmap, supersample=sc.supersample
             )
+            gc = self._goal_camera
+            # The goal camera's own exposure and white balance (task settings).
+            rgb = apply_exposure_white_balance(rgb, gc.exposure_ev, gc.white_balance_rgb)
             self._goal = GoalImage(rgb, intr, pose)
         return self._goal
 
@@ -398,6 +477,8 @@ class MeshSimulator:
             ConfigError: Unknown action, or the simulator was never reset.
         """
         act = check_action(action)
+        if self.config.noise.actuation is not None:
+            return self._noisy_step(act, self.config.noise.actuation)
         st = self.state
         cfg = self.config
         collided = False
@@ -430,7 +511,60 @@ class MeshSimulator:
             (float(pos[0]), float(pos[1]), float(pos[2])), float(yaw), float(pitch)
         )
         self._step += 1
-        return self._observe(collided)
+        return self._observe(collided, self._after_motion(st))
+
+    def _after_motion(self, before: AgentState) -> tuple[float, float, float]:
+        """The step's true motion, fed to the odometry: ``(dyaw, dpitch, distance)``."""
+        now = self.state
+        d = np.array(now.position_xyz[:2]) - np.array(before.position_xyz[:2])
+        c, s = math.cos(before.yaw_rad), math.sin(before.yaw_rad)
+        fwd, left = float(c * d[0] + s * d[1]), float(-s * d[0] + c * d[1])
+        dyaw = (now.yaw_rad - before.yaw_rad + math.pi) % (2 * math.pi) - math.pi
+        if self._odometry is not None:
+            self._odometry.update(fwd, left, dyaw)
+        return dyaw, now.pitch_rad - before.pitch_rad, math.hypot(fwd, left)
+
+    def _noisy_step(self, act: AgentAction, noise: ActuationNoiseConfig) -> Observation:
+        """:meth:`step` with actuation noise (:mod:`anyimagenav.sim.motion_noise`)."""
+        st = self.state
+        cfg = self.config
+        rng = self._act_rng
+        pitch = st.pitch_rad
+        motion = BodyMotion()
+        if isinstance(act, MoveBy):
+            new_yaw, forward = resolve_move_by(act, st.yaw_rad, cfg)
+            motion = sample_move_by(rng, noise, forward, new_yaw - st.yaw_rad)
+        elif act is DiscreteAction.STOP:
+            self._stopped = True
+        elif act is DiscreteAction.MOVE_FORWARD:
+            motion = sample_discrete_motion(rng, noise, forward_m=cfg.forward_step_m)
+        elif act is DiscreteAction.TURN_LEFT:
+            motion = sample_discrete_motion(rng, noise, turn_rad=math.radians(cfg.turn_deg))
+        elif act is DiscreteAction.TURN_RIGHT:
+            motion = sample_discrete_motion(rng, noise, turn_rad=-math.radians(cfg.turn_deg))
+        elif act is DiscreteAction.LOOK_UP:
+            pitch = min(math.radians(cfg.max_pitch_deg), pitch + math.radians(cfg.look_deg))
+        elif act is DiscreteAction.LOOK_DOWN:
+            pitch = max(-math.radians(cfg.max_pitch_deg), pitch - math.radians(cfg.look_deg))
+        yaw = st.yaw_rad + motion.turn_first_rad
+        pos = np.array(st.position_xyz)
+        collided = False
+        if motion.along_m != 0.0 or motion.left_m != 0.0:
+            c, s = math.cos(yaw), math.sin(yaw)
+            delta = np.array(
+                [motion.along_m * c - motion.left_m * s, motion.along_m * s + motion.left_m * c]
+            )
+            new_xy, collided = move_body(
+                self.navigability, pos[:2], delta, allow_sliding=cfg.allow_sliding
+            )
+            z = float(self.navigability.floor_at(new_xy[None, :])[0])
+            pos = np.array([new_xy[0], new_xy[1], z if math.isfinite(z) else pos[2]])
+        yaw = (yaw + motion.turn_rad + math.pi) % (2 * math.pi) - math.pi
+        self._state = AgentState(
+            (float(pos[0]), float(pos[1]), float(pos[2])), float(yaw), float(pitch)
+        )
+        self._step += 1
+        return self._observe(collided, self._after_motion(st))
 
     def close(self) -> None:
         """Release nothing (present for protocol symmetry with Habitat)."""
