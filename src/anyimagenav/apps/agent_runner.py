@@ -16,12 +16,15 @@ The run configuration (JSON) is turned into typed configs here:
   step sizes, success distance, step budget; see
   :mod:`anyimagenav.eval.sim_episodes`),
 - ``config["agent"]``: :class:`~anyimagenav.agent.AgentConfig` overrides,
-- ``config["sim"]``: :class:`~anyimagenav.sim.SimConfig` overrides,
+- ``config["sim"]``: :class:`~anyimagenav.sim.SimConfig` overrides (``"noise"`` takes a
+  level name or an object, see :func:`~anyimagenav.sim.noise_config_from`, and wins over
+  the task settings' ``"noise"``),
 - ``config["rerun"]["dir"]``: write one rerun recording per episode there.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -33,11 +36,18 @@ from typing import Any
 from anyimagenav.actions import AgentAction
 from anyimagenav.agent import AgentConfig, AnyImageNavAgent, action_to_str
 from anyimagenav.eval.episode import ExplainedAgent, run_episode
-from anyimagenav.eval.overrides import apply_overrides
+from anyimagenav.eval.overrides import apply_overrides, nest_dotted
 from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS, episode_from_record
 from anyimagenav.exploration import FrontierScorerConfig
 from anyimagenav.mapping.relevance import RelevanceGateConfig, RelevanceMapConfig
-from anyimagenav.sim import MeshSimulator, Scene, SimConfig, Simulator, scene_from_ref
+from anyimagenav.sim import (
+    MeshSimulator,
+    Scene,
+    SimConfig,
+    Simulator,
+    noise_config_from,
+    scene_from_ref,
+)
 from anyimagenav.types import Observation
 from anyimagenav.viz.bev import render_bev
 from anyimagenav.viz.frames import agent_bev_layers, state_lines
@@ -61,7 +71,9 @@ def build_configs(config: Mapping[str, Any]) -> tuple[AgentConfig, SimConfig, di
 
     Task settings come first (the simulator's sensor and step sizes, and the
     agent's matching action space and budget), then the explicit ``agent`` and
-    ``sim`` overrides.
+    ``sim`` overrides. The simulator's noise comes from ``sim.noise`` if given, else
+    from the task settings' ``noise`` (a level name such as ``"standard"``, or an object;
+    absent: clean).
 
     Raises:
         ConfigError: Unknown keys or invalid values (the message names the key).
@@ -73,8 +85,14 @@ def build_configs(config: Mapping[str, Any]) -> tuple[AgentConfig, SimConfig, di
         "turn_deg": float(task["turn_deg"]),
         "look_deg": float(task.get("look_deg", 30.0)),
     }
+    sim_over = nest_dotted(dict(config.get("sim") or {}))
+    if "noise" in sim_over:
+        noise = noise_config_from(sim_over.pop("noise"), "sim.noise")
+    else:
+        noise = noise_config_from(task.get("noise"), "task.noise")
     sim_cfg = apply_overrides(SimConfig(), sim_base, prefix="task")
-    sim_cfg = apply_overrides(sim_cfg, dict(config.get("sim") or {}), prefix="sim")
+    sim_cfg = apply_overrides(sim_cfg, sim_over, prefix="sim")
+    sim_cfg = dataclasses.replace(sim_cfg, noise=noise)
     agent_base = {
         "actions": {
             "mode": str(task["action_space"]),

@@ -9,6 +9,10 @@ top-level key, ``"settings"``, pinning everything a run needs::
      "forward_step_m": 0.25, "turn_deg": 30.0, "look_deg": 30.0,
      "success_distance_m": 1.0, "max_steps": 500}
 
+Optional keys: ``"noise"``, the simulator's noise level (``"clean"``, ``"standard"``,
+``"2x"``) or an object (see :func:`anyimagenav.sim.noise_config_from`); absent means
+clean. A goal camera other than the agent's is a per-episode task setting
+(``settings.goal_camera`` of each episode, see :class:`anyimagenav.sim.GoalCameraConfig`).
 The simulator's own reader ignores the extra key, so the file stays a valid
 episode file. Each harness record carries the episode as the simulator's JSON
 dict under ``"episode"``; workers rebuild the episode and its scene themselves.
@@ -215,6 +219,8 @@ def generate_episode_set(
     resolution: tuple[int, int] | None = None,
     max_steps: int | None = None,
     success_distance_m: float = 1.0,
+    noise: str | Mapping[str, Any] | None = None,
+    goal_camera: Mapping[str, Any] | None = None,
 ) -> str:
     """Generate episodes on procedural scenes (or mesh files) and save them with settings.
 
@@ -233,6 +239,10 @@ def generate_episode_set(
         resolution: Agent camera ``(width, height)``.
         max_steps: Step budget (default 500, or 1000 for Instance ImageNav).
         success_distance_m: Success radius.
+        noise: The simulator's noise level or object, recorded in the settings (None:
+            clean, and no ``"noise"`` key is written).
+        goal_camera: The ImageNav goal camera (``hfov_deg``, ``height_m``, ``exposure_ev``,
+            ``white_balance_rgb``), stored in every episode's task settings.
 
     Returns:
         A one-line description of what was written.
@@ -246,16 +256,22 @@ def generate_episode_set(
         SimConfig,
         TaskSettings,
         generate_episodes,
+        noise_config_from,
         save_episodes,
     )
+    from anyimagenav.sim.episode_file import goal_camera_from_dict
 
     if action_space not in ("discrete", "continuous"):
         raise ConfigError(f"action_space must be discrete or continuous, got {action_space!r}")
     settings = TaskSettings.for_task(task)
+    noise_config_from(noise, "noise")  # fail before generating anything
     settings = TaskSettings(
         task=task,
         success_distance_m=float(success_distance_m),
         max_steps=int(max_steps) if max_steps is not None else settings.max_steps,
+        goal_camera=goal_camera_from_dict(
+            None if goal_camera is None else dict(goal_camera), "goal_camera"
+        ),
     )
     sensor_kw: dict[str, Any] = {}
     if resolution is not None:
@@ -299,6 +315,8 @@ def generate_episode_set(
         "success_distance_m": settings.success_distance_m,
         "max_steps": settings.max_steps,
     }
+    if noise is not None:
+        run_settings["noise"] = noise if isinstance(noise, str) else dict(noise)
     doc = read_json_file(path)
     doc["settings"] = run_settings
     text = json.dumps(doc, separators=(",", ":"))
