@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tasks", nargs="+", choices=TASKS, default=list(TASKS))
     p.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES))
     p.add_argument(
-        "--episodes", type=int, default=4, help="episodes per level, task and mode (default 4)"
+        "--episodes", type=int, default=2, help="episodes per level, task and mode (default 2)"
     )
     p.add_argument("--scenes", type=int, default=2, help="procedural scenes (default 2)")
     p.add_argument("--seed", type=int, default=0, help="episode and scene seed (default 0)")

@@ -39,17 +39,17 @@ def depth_edges(depth_m: NDArray[np.floating], threshold_rel: float) -> NDArray[
     Returns:
         (H, W) bool mask.
     """
-    z = np.asarray(depth_m, dtype=np.float64)
+    z = np.asarray(depth_m, dtype=np.float32)
     valid = np.isfinite(z) & (z > 0)
+    z = np.where(valid, z, np.float32(0.0))
     edge = np.zeros(z.shape, dtype=bool)
+    thr = np.float32(threshold_rel)
     for a, b in (
         (np.s_[:, 1:], np.s_[:, :-1]),
         (np.s_[1:, :], np.s_[:-1, :]),
     ):
         za, zb = z[a], z[b]
-        both = valid[a] & valid[b]
-        near = np.minimum(np.where(both, za, 1.0), np.where(both, zb, 1.0))
-        jump = both & (np.abs(np.where(both, za - zb, 0.0)) > threshold_rel * near)
+        jump = valid[a] & valid[b] & (np.abs(za - zb) > thr * np.minimum(za, zb))
         edge[a] |= jump
         edge[b] |= jump
     return edge
@@ -73,39 +73,52 @@ def apply_depth_noise(
     Returns:
         (H, W) float32 noisy z-depth, 0 = invalid.
     """
-    z = np.asarray(depth_m, dtype=np.float64)
-    z = np.where(np.isfinite(z) & (z > 0), z, 0.0)
+    # float32 throughout: ~4x cheaper per frame than float64, and far finer than the
+    # model's own quantisation.
+    z = np.asarray(depth_m, dtype=np.float32)
+    z = np.where(np.isfinite(z) & (z > 0), z, np.float32(0.0))
     h, w = z.shape
     edges = depth_edges(z, config.edge_threshold_rel)
     if config.pixel_jitter_px > 0:
-        rows = np.arange(h)[:, None] + rng.standard_normal((h, w)) * config.pixel_jitter_px
-        cols = np.arange(w)[None, :] + rng.standard_normal((h, w)) * config.pixel_jitter_px
+        jit = np.float32(config.pixel_jitter_px)
+        rows = (
+            np.arange(h, dtype=np.float32)[:, None]
+            + rng.standard_normal((h, w), dtype=np.float32) * jit
+        )
+        cols = (
+            np.arange(w, dtype=np.float32)[None, :]
+            + rng.standard_normal((h, w), dtype=np.float32) * jit
+        )
         r = np.clip(np.rint(rows), 0, h - 1).astype(np.intp)
         c = np.clip(np.rint(cols), 0, w - 1).astype(np.intp)
-        z = z[r, c]
-        edges = edges[r, c]
+        flat = r * w + c
+        z = z.ravel()[flat]
+        edges = edges.ravel()[flat]
     valid = z > 0
     if config.distortion_at_corner > 0:
-        # Normalised radius: 0 at the centre, 1 at the corners.
-        v, u = np.mgrid[0:h, 0:w]
-        du = (u + 0.5 - w / 2) / (w / 2)
-        dv = (v + 0.5 - h / 2) / (h / 2)
-        r2 = (du * du + dv * dv) / 2.0
-        z = z * (1.0 + config.distortion_at_corner * r2 * z / config.distortion_ref_depth_m)
-    s = config.disparity_scale
-    disp = np.where(valid, s / np.where(valid, z, 1.0), 0.0)
+        # Normalised squared radius: 0 at the centre, 1 at the corners.
+        du = (np.arange(w, dtype=np.float32) + 0.5 - w / 2) / (w / 2)
+        dv = (np.arange(h, dtype=np.float32) + 0.5 - h / 2) / (h / 2)
+        r2 = (du[None, :] ** 2 + dv[:, None] ** 2) / 2
+        k = np.float32(config.distortion_at_corner / config.distortion_ref_depth_m)
+        z = z * (1 + k * r2 * z)
+    s = np.float32(config.disparity_scale)
+    disp = np.where(valid, s / np.where(valid, z, np.float32(1.0)), np.float32(0.0))
     if config.disparity_noise_std > 0:
-        disp = disp + rng.standard_normal((h, w)) * config.disparity_noise_std
+        disp += rng.standard_normal((h, w), dtype=np.float32) * np.float32(
+            config.disparity_noise_std
+        )
     if config.quantization_subpixel > 0:
-        q = config.quantization_subpixel
+        q = np.float32(config.quantization_subpixel)
         disp = np.rint(disp * q) / q
-    ok = valid & (disp > 1e-9)
-    out = np.where(ok, s / np.where(ok, disp, 1.0), 0.0)
+    ok = valid & (disp > 1e-6)
+    out = np.where(ok, s / np.where(ok, disp, np.float32(1.0)), np.float32(0.0))
     out[out >= config.max_range_m] = 0.0
-    if config.edge_dropout_prob > 0:
-        drop = edges & (rng.random((h, w)) < config.edge_dropout_prob)
+    if config.edge_dropout_prob > 0 and edges.any():
+        drop = edges & (rng.random((h, w), dtype=np.float32) < config.edge_dropout_prob)
         out[drop] = 0.0
-    return out.astype(np.float32)
+    res: NDArray[np.float32] = out.astype(np.float32, copy=False)
+    return res
 
 
 def apply_exposure_white_balance(
@@ -129,7 +142,7 @@ def apply_exposure_white_balance(
     return res
 
 
-def _box_blur_axis(img: NDArray[np.float64], length_px: float, axis: int) -> NDArray[np.float64]:
+def _box_blur_axis(img: NDArray[np.floating], length_px: float, axis: int) -> NDArray[np.floating]:
     """Average over a centred window of ``length_px`` pixels along ``axis`` (edges clamped);
     fractional lengths weight the two end taps."""
     if length_px <= 1.0:
@@ -146,13 +159,13 @@ def _box_blur_axis(img: NDArray[np.float64], length_px: float, axis: int) -> NDA
         idx = np.clip(np.arange(n) + o, 0, n - 1)
         acc += wgt * np.take(img, idx, axis=axis)
         total += wgt
-    out: NDArray[np.float64] = acc / total
+    out: NDArray[np.floating] = acc / total
     return out
 
 
 def motion_blur(
-    rgb_float: NDArray[np.float64], dx_px: float, dy_px: float, zoom: float
-) -> NDArray[np.float64]:
+    rgb_float: NDArray[np.floating], dx_px: float, dy_px: float, zoom: float
+) -> NDArray[np.floating]:
     """Blur along the image motion of a step.
 
     Args:
@@ -171,13 +184,14 @@ def motion_blur(
     reach = abs(zoom) * math.hypot(w / 2, h / 2)
     if reach > 1.0:
         taps = min(9, math.ceil(reach) + 1)
-        v, u = np.mgrid[0:h, 0:w]
+        v, u = np.arange(h), np.arange(w)
         acc = np.zeros_like(out)
         for t in range(taps):
             sc = 1.0 + abs(zoom) * t / (taps - 1)
+            # The scaling is separable: rows, then columns.
             r = np.clip(np.rint((v + 0.5 - h / 2) / sc + h / 2 - 0.5), 0, h - 1).astype(np.intp)
             c = np.clip(np.rint((u + 0.5 - w / 2) / sc + w / 2 - 0.5), 0, w - 1).astype(np.intp)
-            acc += out[r, c]
+            acc += out[r][:, c]
         out = acc / taps
     return out
 
@@ -234,8 +248,8 @@ class RgbNoise:
         ev = self.exposure_ev
         if c.exposure_jitter_ev > 0:
             ev += float(self._rng.normal(0.0, c.exposure_jitter_ev))
-        g = np.asarray(self.gains_rgb) * 2.0**ev
-        img = np.asarray(rgb, dtype=np.float64) / 255.0 * g[None, None, :]
+        g = (np.asarray(self.gains_rgb) * 2.0**ev / 255.0).astype(np.float32)
+        img = np.asarray(rgb, dtype=np.float32) * g[None, None, :]
         f = c.blur_exposure_fraction
         if f > 0:
             img = motion_blur(
@@ -245,6 +259,9 @@ class RgbNoise:
                 f * abs(forward_m) / c.blur_ref_depth_m,
             )
         if c.gaussian_std > 0:
-            img = img + self._rng.standard_normal(img.shape) * c.gaussian_std
-        res: NDArray[np.uint8] = np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
+            img += self._rng.standard_normal(img.shape, dtype=np.float32) * np.float32(
+                c.gaussian_std
+            )
+        img *= np.float32(255.0)
+        res: NDArray[np.uint8] = np.clip(np.rint(img), 0, 255).astype(np.uint8)
         return res
