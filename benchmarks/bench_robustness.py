@@ -9,7 +9,7 @@ with the weight-free backends, and prints per level, task and action space the
 success rate, mean and median eps_pos / eps_head and the failure funnel, then one
 summary per level and, last, one JSON object::
 
-    python benchmarks/bench_robustness.py                      # ~10 min on 2 cores
+    python benchmarks/bench_robustness.py                      # 24 episodes, ~10 min on 2 cores
     python benchmarks/bench_robustness.py --episodes 12 --scenes 4 --out robustness-out
 
 Episodes come from ``anyimagenav.eval.generate_episode_set`` (procedural scenes
@@ -124,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
     root.mkdir(parents=True, exist_ok=True)
     results: dict[str, dict[str, dict[str, Any]]] = {lv: {} for lv in args.levels}
     all_records: dict[str, list[dict[str, Any]]] = {lv: [] for lv in args.levels}
+    mix: dict[str, int] = {}
     executor = ProcessExecutor(args.workers, episode_timeout_s=args.episode_timeout)
     try:
         for task in args.tasks:
@@ -143,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
                     flush=True,
                 )
             eset = load_episode_file(ep_file)
+            for rec in eset.records:
+                mix[str(rec["difficulty"])] = mix.get(str(rec["difficulty"]), 0) + 1
             for mode in args.modes:
                 for level in args.levels:
                     settings = {**eset.settings, "action_space": mode, "noise": level}
@@ -174,7 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print()
     print(
-        f"{args.episodes} episodes per level/task/mode ({', '.join(args.difficulties)}), "
+        f"{args.episodes} episodes per level/task/mode "
+        f"({', '.join(f'{v} {k}' for k, v in mix.items())} over the tasks), "
         f"{args.scenes} procedural scene(s) from seed {args.seed}, {w}x{h} camera, "
         f"{args.max_steps} steps, agent config {args.config!r}; pos in m, head in deg, "
         f"mean / median over all episodes"
