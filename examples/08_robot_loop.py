@@ -109,6 +109,9 @@ def main(out_dir: Path) -> int:
             rec = asdict(agent.trace[-1])
             rec["state"] = rec["state"].value
             rec["states"] = [s.value for s in rec["states"]]
+            rec["events"] = [
+                {"kind": e.kind.value, "detail": e.detail} for e in agent.trace[-1].events
+            ]
             trace.write(json.dumps(rec) + "\n")
             steps += 1
             if action is DiscreteAction.STOP:
@@ -125,7 +128,7 @@ def main(out_dir: Path) -> int:
     )
     summary = {
         "steps": steps,
-        "stop_reason": agent.stop_reason,
+        "stop_reason": str(agent.stop_reason),
         "position_error_m": pos_err,
         "heading_error_deg": head_err,
         "success_1m": pos_err < 1.0,

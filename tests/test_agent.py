@@ -23,12 +23,15 @@ from anyimagenav.agent import (
     CascadeConfig,
     ExploreConfig,
     NavState,
+    StopReason,
     StuckConfig,
+    TargetPlacementConfig,
 )
 from anyimagenav.backends.base import FeatureMap, GeometryView, MultiViewPrediction
 from anyimagenav.errors import ConfigError, ShapeError
 from anyimagenav.geometry import look_at, yaw_of
 from anyimagenav.mapping import OccupancyMapConfig
+from anyimagenav.navigation import ApproachConfig, EventKind
 from anyimagenav.types import CameraIntrinsics, Observation
 
 W = H = 32
@@ -192,10 +195,15 @@ def make_agent(geom: FakeGeometry, mode: str = "continuous", **over: object) -> 
         stuck=over.pop("stuck", StuckConfig()),  # type: ignore[arg-type]
         max_steps=int(over.pop("max_steps", 200)),  # type: ignore[call-overload]
         occupancy=OccupancyMapConfig(initial_size_m=8.0, grow_chunk_m=2.0),
+        target=over.pop("target", TargetPlacementConfig()),  # type: ignore[arg-type]
     )
     agent = AnyImageNavAgent(cfg, feature_backend=FakeFeatures(), geometry_backend=geom)
     agent.reset(goal_rgb(), K)
     return agent
+
+
+def kinds(agent: AnyImageNavAgent) -> list[EventKind]:
+    return [e.kind for r in agent.trace for e in r.events]
 
 
 def run(world: FakeWorld, agent: AnyImageNavAgent, limit: int = 300) -> list[AgentAction]:
@@ -236,13 +244,13 @@ def test_full_cascade_continuous_reaches_goal_pose() -> None:
     assert idx == sorted(idx)
     assert math.hypot(world.x - GOAL[0], world.y - GOAL[1]) < 0.03
     assert abs(math.degrees((world.yaw - GOAL[2] + math.pi) % (2 * math.pi) - math.pi)) < 1.0
-    assert agent.stop_reason == "aligned"
+    assert agent.stop_reason is StopReason.ALIGNED
     assert agent.estimate is not None
     np.testing.assert_allclose(agent.estimate.target_xy, GOAL[:2], atol=1e-9)
     # The trace explains the episode.
     loc = next(r for r in agent.trace if r.localized)
     assert loc.verified and loc.s_conf is not None and loc.s_conf > 0.1
-    assert any("new estimate" in e for e in loc.events)
+    assert [e.kind for e in loc.events].count(EventKind.ESTIMATE_NEW) == 1
     assert agent.geometry_calls == geom.calls
 
 
@@ -251,7 +259,7 @@ def test_discrete_mode_stops_within_half_a_turn() -> None:
     agent = make_agent(FakeGeometry(cam_pose(*GOAL)), mode="discrete")
     actions = run(world, agent)
     assert all(isinstance(a, DiscreteAction) for a in actions)
-    assert actions[-1] is DiscreteAction.STOP and agent.stop_reason == "aligned"
+    assert actions[-1] is DiscreteAction.STOP and agent.stop_reason is StopReason.ALIGNED
     err = abs(math.degrees((world.yaw - GOAL[2] + math.pi) % (2 * math.pi) - math.pi))
     assert err <= 15.0 + 1e-6
     assert math.hypot(world.x - GOAL[0], world.y - GOAL[1]) <= 0.2 + 1e-6
@@ -271,7 +279,9 @@ def test_rejected_verification_returns_to_explore_and_bounds_calls() -> None:
         for r in agent.trace
     )
     rejected = [r for r in agent.trace if r.verified is False]
-    assert rejected and all(any("rejected" in e for e in r.events) for r in rejected)
+    assert rejected and all(
+        EventKind.VERIFICATION_REJECTED in [e.kind for e in r.events] for r in rejected
+    )
     # Cooldown: at most one call every 5 steps, and never more than the budget.
     steps = [r.step for r in agent.trace if r.geometry_calls]
     assert all(b - a >= 5 for a, b in itertools.pairwise(steps))
@@ -288,7 +298,7 @@ def test_scans_verify_regardless_of_gate_but_stay_bounded() -> None:
     assert [r.step for r in look][:3] == [3, 5, 7]
     # ...and the per-episode budget caps the calls.
     assert agent.geometry_calls == 4
-    assert any("geometry budget exhausted" in e for r in agent.trace for e in r.events)
+    assert EventKind.BUDGET_EXHAUSTED in kinds(agent)
 
 
 def test_gate_keeps_calls_low_without_goal() -> None:
@@ -311,7 +321,8 @@ def test_backend_faults_are_survived(mode: str) -> None:
     actions = run(world, agent, limit=60)  # must not raise
     assert agent.faults >= 1
     assert agent.estimate is None
-    faults = [r for r in agent.trace if any("fault" in e for e in r.events)]
+    faulty = (EventKind.GEOMETRY_FAULT, EventKind.GEOMETRY_TIMEOUT)
+    faults = [r for r in agent.trace if any(e.kind in faulty for e in r.events)]
     assert faults
     # After a fault the agent keeps exploring and the cooldown spaces the retries.
     steps = [r.step for r in faults]
@@ -320,17 +331,17 @@ def test_backend_faults_are_survived(mode: str) -> None:
 
 
 def test_soft_timeout_discards_slow_results(monkeypatch: pytest.MonkeyPatch) -> None:
-    import anyimagenav.agent.agent as agent_mod
+    import anyimagenav.navigation.cascade as cascade_mod
 
     world = FakeWorld((0.0, 0.0, math.pi), GOAL)
     agent = make_agent(
         FakeGeometry(cam_pose(*GOAL)), cascade=CascadeConfig(geometry_timeout_s=0.5), max_steps=40
     )
     clock = iter(np.arange(0.0, 1e6, 1.0))  # every perf_counter call advances 1 s
-    monkeypatch.setattr(agent_mod.time, "perf_counter", lambda: float(next(clock)))
+    monkeypatch.setattr(cascade_mod.time, "perf_counter", lambda: float(next(clock)))
     run(world, agent, limit=40)
     assert agent.estimate is None
-    assert any("timed out" in e for r in agent.trace for e in r.events)
+    assert EventKind.GEOMETRY_TIMEOUT in kinds(agent)
 
 
 def test_degenerate_alignment_rejected_then_retried() -> None:
@@ -354,8 +365,9 @@ def test_degenerate_alignment_rejected_then_retried() -> None:
     agent = make_agent(geom, max_steps=80)
     run(world, agent, limit=80)
     assert agent.estimate is None
-    rej = [e for r in agent.trace for e in r.events if "localization rejected" in e]
-    assert len(rej) >= 2 and all("degenerate" in e or "min_views" in e or "ill" in e for e in rej)
+    rej = [r for r in agent.trace if r.localized is False]
+    assert len(rej) >= 2
+    assert all(EventKind.LOCALIZATION_REJECTED in [e.kind for e in r.events] for r in rej)
 
 
 def test_estimate_inside_obstacle_is_snapped_or_rejected() -> None:
@@ -365,16 +377,17 @@ def test_estimate_inside_obstacle_is_snapped_or_rejected() -> None:
     for snap, expect_snap in ((0.5, True), (0.05, False)):
         world = FakeWorld((0.0, 0.0, math.pi), goal, wall_x=2.5, see_goal_m=2.5)
         agent = make_agent(
-            FakeGeometry(wall_goal), cascade=CascadeConfig(snap_radius_m=snap), max_steps=40
+            FakeGeometry(wall_goal), target=TargetPlacementConfig(snap_radius_m=snap), max_steps=40
         )
         run(world, agent, limit=40)
-        events = [e for r in agent.trace for e in r.events]
+        events = kinds(agent)
         if expect_snap:
-            assert any("snapped" in e for e in events), events
+            assert EventKind.ESTIMATE_SNAPPED in events, events
             assert agent.estimate is not None and agent.estimate.snapped_m > 0.1
             assert agent.estimate.target_xy[0] < 2.5 - 0.18
         else:
-            assert any("inside an obstacle" in e for e in events), events
+            assert EventKind.ESTIMATE_REJECTED in events, events
+            assert agent.estimate is None
 
 
 def test_stuck_detection_recovers_then_gives_up() -> None:
@@ -388,12 +401,14 @@ def test_stuck_detection_recovers_then_gives_up() -> None:
     )
     actions = run(world, agent, limit=200)
     assert actions[-1] is DiscreteAction.STOP
-    assert agent.stop_reason == "stuck" and agent.was_stuck
+    assert agent.stop_reason is StopReason.STUCK and agent.was_stuck
     recov = [r for r in agent.trace if r.state is NavState.RECOVER]
     assert recov
     # Recovery backs away in continuous mode.
     assert any(isinstance(a, MoveBy) and a.forward_m < 0 for a in actions)
-    assert any("blocked" in e for r in agent.trace for e in r.events)
+    assert EventKind.COLLISION in kinds(agent)
+    assert EventKind.RECOVERIES_EXHAUSTED in kinds(agent)
+    assert kinds(agent).count(EventKind.RECOVERY) == 2
 
 
 def test_step_budget_stops() -> None:
@@ -401,7 +416,8 @@ def test_step_budget_stops() -> None:
     agent = make_agent(FakeGeometry(np.eye(4)), max_steps=15)
     actions = run(world, agent, limit=100)
     assert len(actions) == 15 and actions[-1] is DiscreteAction.STOP
-    assert agent.stop_reason == "step budget"
+    assert agent.stop_reason is StopReason.STEP_BUDGET
+    assert agent.stop_reason == "step budget"  # the value records and JSON hold
     assert agent.act(world.observe()) is DiscreteAction.STOP  # stays stopped
 
 
@@ -426,8 +442,7 @@ def test_refinement_replaces_only_on_higher_confidence() -> None:
     world = FakeWorld((0.0, 0.0, math.pi), GOAL)
     agent = make_agent(Rising(cam_pose(*GOAL)))
     run(world, agent)
-    events = [e for r in agent.trace for e in r.events]
-    assert any(e.startswith("refined estimate") for e in events)
+    assert EventKind.ESTIMATE_REFINED in kinds(agent)
     assert agent.estimate is not None
     assert agent.estimate.target_xy[0] - GOAL[0] < 0.3 / 2
 
@@ -448,7 +463,7 @@ def test_refinement_off_keeps_first_estimate() -> None:
     later = [r for r in agent.trace[first + 1 :] if r.geometry_calls]
     assert len(later) == 1 and later[0] is agent.trace[-1]
     assert agent.trace[first].geometry_calls == 2  # verification + localization
-    assert not any(e.startswith("refined") for r in agent.trace for e in r.events)
+    assert EventKind.ESTIMATE_REFINED not in kinds(agent)
 
 
 def test_arrival_check_drops_a_wrong_estimate() -> None:
@@ -457,10 +472,10 @@ def test_arrival_check_drops_a_wrong_estimate() -> None:
     world = FakeWorld((0.0, 0.0, math.pi), GOAL)
     agent = make_agent(FakeGeometry(cam_pose(-1.5, -1.5, 0.3)), max_steps=60)
     actions = run(world, agent, limit=60)
-    events = [e for r in agent.trace for e in r.events]
-    assert any(e.startswith("estimate dropped: arrival check failed") for e in events), events
+    assert EventKind.ESTIMATE_DROPPED in kinds(agent)
+    assert agent.arrival.rejected_xy, "the failed place is remembered"
     assert agent.estimate is None or math.dist(agent.estimate.target_xy, (-1.5, -1.5)) > 0.5
-    assert actions[-1] is not DiscreteAction.STOP or agent.stop_reason != "aligned"
+    assert actions[-1] is not DiscreteAction.STOP or agent.stop_reason is not StopReason.ALIGNED
 
 
 def test_arrival_check_confirms_the_right_estimate() -> None:
@@ -468,7 +483,8 @@ def test_arrival_check_confirms_the_right_estimate() -> None:
     agent = make_agent(FakeGeometry(cam_pose(*GOAL)))
     run(world, agent)
     last = agent.trace[-1]
-    assert any(e.startswith("arrival confirmed") for e in last.events)
+    assert EventKind.ARRIVAL_CONFIRMED in [e.kind for e in last.events]
+    assert agent.stop_reason is StopReason.ALIGNED
     assert NavState.VERIFY in last.states and last.states[-1] is NavState.STOP
 
 
@@ -507,7 +523,7 @@ def test_config_validation() -> None:
     with pytest.raises(ConfigError):
         AgentConfig(max_steps=0)
     with pytest.raises(ConfigError):
-        CascadeConfig(max_plan_failures=0)
+        ApproachConfig(max_plan_failures=0)
     with pytest.raises(ConfigError):
         StuckConfig(window_steps=1)
     from anyimagenav.localization import GeometryVerifierConfig
@@ -531,11 +547,11 @@ def test_plain_local_planner_switch_for_the_ablation() -> None:
 
 
 def test_yaw_fallback_for_a_vertical_optical_axis() -> None:
-    from anyimagenav.agent.agent import _yaw
+    from anyimagenav.navigation import heading_of
 
     # Looking straight down with image right = world -Y: the heading is +X (yaw 0).
     pose = np.eye(4)
     pose[:3, 0] = [0.0, -1.0, 0.0]  # camera x (image right)
     pose[:3, 2] = [0.0, 0.0, -1.0]  # camera z (optical axis) straight down
     pose[:3, 1] = np.cross(pose[:3, 2], pose[:3, 0])  # camera y (image down) = z x x
-    assert abs(_yaw(pose)) < 1e-12
+    assert abs(heading_of(pose)) < 1e-12

@@ -5,7 +5,7 @@ shape; :class:`HabitatAgentAdapter` drops it into ``habitat.Benchmark``;
 :func:`run_episode` runs and scores it in any simulator.
 """
 
-from anyimagenav.agent.agent import AnyImageNavAgent, GoalEstimate
+from anyimagenav.agent.agent import AnyImageNavAgent
 from anyimagenav.agent.config import (
     ActionConfig,
     AgentConfig,
@@ -14,6 +14,7 @@ from anyimagenav.agent.config import (
     CascadeConfig,
     ExploreConfig,
     StuckConfig,
+    TargetPlacementConfig,
 )
 from anyimagenav.agent.habitat import (
     HabitatAdapterConfig,
@@ -21,6 +22,7 @@ from anyimagenav.agent.habitat import (
     habitat_action,
     pose_from_gps_compass,
 )
+from anyimagenav.agent.outcomes import GoalEstimate, StopReason
 from anyimagenav.agent.runner import EpisodeResult, failure_label, run_episode
 from anyimagenav.agent.trace import NavState, StepRecord, action_to_str
 
@@ -38,7 +40,9 @@ __all__ = [
     "HabitatAgentAdapter",
     "NavState",
     "StepRecord",
+    "StopReason",
     "StuckConfig",
+    "TargetPlacementConfig",
     "action_to_str",
     "failure_label",
     "habitat_action",

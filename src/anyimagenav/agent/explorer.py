@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from anyimagenav.backends.base import FeatureMap
+from anyimagenav.backends.base import FeatureBackend, FeatureMap
 from anyimagenav.exploration.scorer import FrontierScorer
 from anyimagenav.mapping.frontiers import (
     Frontier,
@@ -25,6 +25,9 @@ from anyimagenav.mapping.frontiers import (
 )
 from anyimagenav.mapping.occupancy import OccupancyMap
 from anyimagenav.mapping.relevance import RelevanceGate, RelevanceMap
+from anyimagenav.navigation.costmap import Costmap
+from anyimagenav.navigation.events import Event
+from anyimagenav.planning.result import PlanResult
 from anyimagenav.planning.safe_fmm import SafeFMMPlanner
 from anyimagenav.types import Observation
 
@@ -57,6 +60,28 @@ class Explorer:
         self._blacklist: list[tuple[float, float]] = []
         self._scorer.reset()
         self.last_frontiers = []
+        self._goal_features: FeatureMap | None = None
+
+    def perceive(
+        self,
+        obs: Observation,
+        features: FeatureBackend,
+        goal_rgb: NDArray[np.uint8],
+        occupancy: OccupancyMap,
+    ) -> tuple[float, float, bool]:
+        """Extract the frame's features (and the goal's, once per episode) and fuse them.
+
+        Returns:
+            ``(S_rel, gate score, gate open)``.
+
+        Raises:
+            Exception: Whatever the feature backend raises (the agent survives it).
+        """
+        if self._goal_features is None:
+            self._goal_features = features.extract(goal_rgb)
+        feats = features.extract(obs.rgb)
+        s_rel, gate_open = self.observe(obs, feats, self._goal_features, occupancy)
+        return s_rel, float(self.relevance.last_gate_score), bool(gate_open)
 
     def observe(
         self, obs: Observation, feats: FeatureMap, goal_feats: FeatureMap, occupancy: OccupancyMap
@@ -142,3 +167,38 @@ class Explorer:
             self._target_failures = 0
         self._target = target
         return target
+
+    def pursue(
+        self,
+        costmap: Costmap,
+        xy: NDArray[np.float64],
+        yaw: float,
+        step: int,
+        notes: list[Event],
+    ) -> tuple[PlanResult | None, NDArray[np.float64] | None]:
+        """A plan toward the frontier to pursue, trying up to three targets.
+
+        Returns:
+            ``(plan, frontier)``: the plan to follow (None when no frontier is
+            reachable) and the last frontier considered (None when none was left).
+        """
+        ex = self.config.explore
+        frontier: NDArray[np.float64] | None = None
+        for _ in range(3):
+            target = self.choose_target(
+                costmap.occupancy, costmap.planner, xy, yaw, costmap.obstacle_grid(), step
+            )
+            if target is None:
+                break
+            frontier = target
+            if float(np.hypot(*(target - xy))) <= ex.frontier_reached_m:
+                self.mark_reached()
+                continue
+            plan = costmap.plan(xy, yaw, target, notes)
+            if plan is None or not plan.ok or plan.reached:
+                self.report_failure(
+                    ex.max_frontier_plan_failures, reached=plan is not None and plan.reached
+                )
+                continue
+            return plan, frontier
+        return None, frontier

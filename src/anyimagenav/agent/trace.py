@@ -4,8 +4,15 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from anyimagenav.actions import AgentAction, DiscreteAction, MoveBy
+from anyimagenav.navigation.events import Event
+
+if TYPE_CHECKING:
+    from anyimagenav.localization.localizer import LocalizationResult
+    from anyimagenav.localization.verifier import VerificationResult
+    from anyimagenav.navigation.target import GoalEstimate
 
 __all__ = ["NavState", "StepRecord", "action_to_str"]
 
@@ -78,5 +85,40 @@ class StepRecord:
     """The action returned (see :func:`action_to_str`)."""
     geometry_calls: int = 0
     """Geometry-backend calls made during this step."""
-    events: list[str] = field(default_factory=list)
-    """Notes: faults, rejections with their reasons, recoveries, snapping, budget."""
+    events: list[Event] = field(default_factory=list)
+    """Diagnostic notes (faults, rejections with their reasons, recoveries, snapping,
+    budget), each with an :class:`~anyimagenav.navigation.EventKind`. Diagnostics
+    only: the agent never decides from them."""
+
+    def note_verification(self, called: bool, result: VerificationResult | None) -> None:
+        """Record a verifier call (VERIFY visited) and its decision, if it did not fault."""
+        if called:
+            self.states.append(NavState.VERIFY)
+        if result is not None:
+            self.s_conf, self.verified = result.s_conf, result.accepted
+
+    def note_localization(self, called: bool, result: LocalizationResult | None) -> None:
+        """Record a localizer call (LOCALIZE visited) and its decision, if it did not fault."""
+        if called:
+            self.states.append(NavState.LOCALIZE)
+        if result is not None:
+            self.localized = result.accepted
+
+    def close(
+        self,
+        action: AgentAction,
+        estimate: GoalEstimate | None,
+        geometry_calls: int,
+        plan_status: str | None,
+        state: NavState,
+    ) -> None:
+        """Fill in the step's outcome: the action, the estimate, the calls, the final state."""
+        if estimate is not None:
+            self.estimate_xy = (float(estimate.target_xy[0]), float(estimate.target_xy[1]))
+            self.estimate_yaw_rad = estimate.yaw_rad
+        self.action = action_to_str(action)
+        self.geometry_calls = geometry_calls
+        self.plan_status = plan_status
+        if action is DiscreteAction.STOP and self.states[-1:] != [NavState.STOP]:
+            self.states.append(NavState.STOP)
+        self.state = self.states[-1] if self.states else state

@@ -1,0 +1,242 @@
+"""The approach controller: drive onto a goal estimate, then turn to its heading.
+
+Each step :meth:`ApproachController.step` returns an :class:`ApproachOutcome`:
+an action while driving or aligning, ``ARRIVED`` when position and heading are
+as good as the action space allows (the caller then runs the arrival check),
+or ``GIVE_UP`` (too many steps, or the planner keeps failing) so the caller
+drops the estimate.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from anyimagenav.actions import AgentAction
+from anyimagenav.errors import ConfigError
+from anyimagenav.geometry.transforms import wrap_angle
+from anyimagenav.navigation._checks import check_positive
+from anyimagenav.navigation.costmap import Costmap
+from anyimagenav.navigation.events import Event
+from anyimagenav.navigation.motion import MotionAdapter
+
+__all__ = [
+    "ApproachConfig",
+    "ApproachController",
+    "ApproachOutcome",
+    "ApproachPhase",
+    "ApproachStatus",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class ApproachConfig:
+    """Driving onto the estimate, aligning the heading, and the arrival check before STOP."""
+
+    direct_drive_m: float = 1.0
+    """Within this distance and with a free straight line, drive straight at the estimate."""
+    arrive_tolerance_m: float = 0.02
+    """Continuous mode: close enough to the estimated position to turn to its yaw."""
+    heading_tolerance_deg: float = 0.5
+    """Continuous mode: close enough to the estimated yaw to STOP."""
+    discrete_stop_m: float = 0.2
+    """Discrete mode: stop approaching once no forward step gets closer and within this."""
+    confirm_on_arrival: bool = True
+    """Before STOP, check that the goal registers where the agent stands (one more call);
+    if not, drop the estimate and explore on (see :class:`~anyimagenav.navigation.ArrivalCheck`)."""
+    confirm_tolerance_m: float = 0.5
+    """The arrival check passes when the goal registers within this of the agent."""
+    photometric_min_ncc: float = 0.9
+    """Continuous mode, same camera for goal and agent: before the geometric arrival
+    check, the current view must match the goal photo with at least this normalised
+    cross-correlation (32 x 32 grey grid); -1 disables it."""
+    max_confirmations: int = 3
+    """Arrival checks per episode; after that the agent stops without checking."""
+    max_align_steps: int = 12
+    """Heading-alignment steps before STOP regardless."""
+    max_approach_steps: int = 150
+    """Approach steps toward one estimate before it is dropped (back to EXPLORE)."""
+    max_plan_failures: int = 8
+    """Consecutive planning failures toward the estimate before it is dropped (back to EXPLORE)."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "direct_drive_m",
+            "arrive_tolerance_m",
+            "heading_tolerance_deg",
+            "discrete_stop_m",
+        ):
+            check_positive("ApproachConfig", name, getattr(self, name))
+        check_positive("ApproachConfig", "confirm_tolerance_m", self.confirm_tolerance_m)
+        if not -1.0 <= self.photometric_min_ncc <= 1.0:
+            raise ConfigError("ApproachConfig.photometric_min_ncc must be in [-1, 1]")
+        if self.max_confirmations < 0:
+            raise ConfigError("ApproachConfig.max_confirmations must be >= 0")
+        if self.max_align_steps < 1 or self.max_approach_steps < 1 or self.max_plan_failures < 1:
+            raise ConfigError(
+                "ApproachConfig: max_align_steps, max_approach_steps and max_plan_failures must be >= 1"
+            )
+
+
+class ApproachPhase(enum.Enum):
+    """Which half of the approach a step ran."""
+
+    DRIVE = "drive"
+    """Driving onto the estimated position."""
+    ALIGN = "align"
+    """Turning to the estimated heading."""
+
+
+class ApproachStatus(enum.Enum):
+    """What the caller should do."""
+
+    MOVING = "moving"
+    """Execute ``action``."""
+    ARRIVED = "arrived"
+    """Position and heading reached: run the arrival check, then STOP."""
+    GIVE_UP = "give_up"
+    """Drop the estimate (``reason`` says why) and explore on."""
+
+
+@dataclass(frozen=True, slots=True)
+class ApproachOutcome:
+    """One approach step."""
+
+    status: ApproachStatus
+    """What to do."""
+    phase: ApproachPhase | None = None
+    """The phase this step ran in (None: gave up before driving)."""
+    action: AgentAction | None = None
+    """The action for ``MOVING``."""
+    reason: str = ""
+    """Why, for ``GIVE_UP``."""
+
+
+class ApproachController:
+    """Drive onto an estimate (direct within ``direct_drive_m``, else the planner), then align.
+
+    Args:
+        config: Tolerances and limits.
+        motion: Turns geometric requests into actions.
+
+    Example:
+        >>> from anyimagenav.navigation import MotionAdapter
+        >>> ctl = ApproachController(ApproachConfig(), MotionAdapter())
+        >>> ctl.align(0.0, 0.0).status
+        <ApproachStatus.ARRIVED: 'arrived'>
+    """
+
+    def __init__(
+        self, config: ApproachConfig | None = None, motion: MotionAdapter | None = None
+    ) -> None:
+        self.config = config if config is not None else ApproachConfig()
+        self.motion = motion if motion is not None else MotionAdapter()
+        self.reset()
+
+    def reset(self) -> None:
+        """New episode."""
+        self.approach_steps = 0
+        """Drive steps toward the current estimate."""
+        self.align_steps = 0
+        """Alignment steps so far."""
+        self.plan_failures = 0
+        """Consecutive planning failures toward the estimate."""
+
+    def new_estimate(self, *, replaced: bool, restart_alignment: bool) -> None:
+        """A new (``replaced=False``) or refined estimate is pursued."""
+        self.plan_failures = 0
+        if not replaced:
+            self.approach_steps = 0
+        if restart_alignment:
+            self.align_steps = 0
+
+    def step(
+        self,
+        xy: NDArray[np.float64],
+        yaw_rad: float,
+        target_xy: NDArray[np.float64],
+        goal_yaw_rad: float,
+        costmap: Costmap,
+        notes: list[Event],
+        *,
+        aligning: bool,
+    ) -> ApproachOutcome:
+        """One step toward ``target_xy`` (driving) or ``goal_yaw_rad`` (``aligning``).
+
+        Args:
+            xy: (2,) agent position; yaw_rad: its heading.
+            target_xy: (2,) where to stand; goal_yaw_rad: the heading to end with.
+            costmap: Free space and the local planner.
+            notes: Diagnostic events are appended here.
+            aligning: Whether the drive phase is over.
+        """
+        if not aligning:
+            drive = self._drive(xy, yaw_rad, target_xy, costmap, notes)
+            if drive is not None:
+                return drive
+            self.align_steps = 0
+        return self.align(yaw_rad, goal_yaw_rad)
+
+    def _drive(
+        self,
+        xy: NDArray[np.float64],
+        yaw: float,
+        target: NDArray[np.float64],
+        costmap: Costmap,
+        notes: list[Event],
+    ) -> ApproachOutcome | None:
+        cfg, motion = self.config, self.motion
+        delta = target - xy
+        dist = float(np.hypot(*delta))
+        self.approach_steps += 1
+        if self.approach_steps > cfg.max_approach_steps:
+            return ApproachOutcome(
+                ApproachStatus.GIVE_UP, reason=f"not reached in {cfg.max_approach_steps} steps"
+            )
+        if motion.reached(
+            dist,
+            xy,
+            yaw,
+            target,
+            tolerance_m=cfg.arrive_tolerance_m,
+            discrete_stop_m=cfg.discrete_stop_m,
+        ):
+            return None
+        bearing_err = float(wrap_angle(math.atan2(float(delta[1]), float(delta[0])) - yaw))
+        drive = ApproachPhase.DRIVE
+        if dist <= cfg.direct_drive_m and costmap.line_free(xy, target):
+            return ApproachOutcome(
+                ApproachStatus.MOVING, drive, motion.drive_direct(dist, bearing_err)
+            )
+        plan = costmap.plan(xy, yaw, target, notes)
+        if plan is None or not plan.ok:
+            self.plan_failures += 1
+            if self.plan_failures >= cfg.max_plan_failures:
+                return ApproachOutcome(
+                    ApproachStatus.GIVE_UP, drive, reason="unreachable (planner failed repeatedly)"
+                )
+            return ApproachOutcome(ApproachStatus.MOVING, drive, motion.turn_step())
+        self.plan_failures = 0
+        if plan.reached:
+            # The planner's goal region is coarse; drive straight when we can.
+            return ApproachOutcome(
+                ApproachStatus.MOVING, drive, motion.drive_direct(dist, bearing_err)
+            )
+        return ApproachOutcome(ApproachStatus.MOVING, drive, motion.follow(plan, xy, yaw))
+
+    def align(self, yaw_rad: float, goal_yaw_rad: float) -> ApproachOutcome:
+        """One heading-alignment step (``ARRIVED`` once aligned or out of steps)."""
+        err = float(wrap_angle(goal_yaw_rad - yaw_rad))
+        self.align_steps += 1
+        if (
+            self.motion.heading_aligned(err, self.config.heading_tolerance_deg)
+            or self.align_steps > self.config.max_align_steps
+        ):
+            return ApproachOutcome(ApproachStatus.ARRIVED, ApproachPhase.ALIGN)
+        return ApproachOutcome(
+            ApproachStatus.MOVING, ApproachPhase.ALIGN, self.motion.turn_toward(err)
+        )

@@ -1,0 +1,235 @@
+"""The arrival check: is the goal really where the agent is about to STOP?
+
+Two confirmations before STOP (both beyond the paper, see docs/components/agent.md):
+
+* photometric (:func:`photometric_match`): with the goal photo from the agent's
+  own camera and centimetre-precise (continuous) driving, the current view must
+  match the goal photo (normalised cross-correlation of 32 x 32 grey grids);
+* geometric: the short window, whose newest frame now looks along the estimated
+  goal heading, is verified again and the goal localized from that prediction;
+  it must register within ``confirm_tolerance_m`` of the agent.
+
+:meth:`ArrivalCheck.check` returns an :class:`ArrivalResult`; a rejected place
+is remembered so that a later estimate there is refused.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from anyimagenav.backends.base import GeometryView
+from anyimagenav.localization.localizer import LastMeterLocalizer
+from anyimagenav.localization.verifier import GeometryVerifier, VerificationResult
+from anyimagenav.navigation.approach import ApproachConfig
+from anyimagenav.navigation.cascade import GeometryGuard
+from anyimagenav.navigation.events import Event, EventKind
+from anyimagenav.types import CameraIntrinsics, Observation
+
+__all__ = ["ArrivalCheck", "ArrivalResult", "ArrivalVerdict", "grey_grid", "photometric_match"]
+
+# Same camera: focal lengths within this fraction of each other.
+_SAME_FOCAL_REL = 0.02
+
+
+class ArrivalVerdict(enum.Enum):
+    """The arrival check's decision."""
+
+    CONFIRMED = "confirmed"
+    """The goal registers where the agent stands: STOP."""
+    NOT_CHECKED = "not_checked"
+    """No check (disabled, the per-episode limit, or the call budget): STOP."""
+    UNCONFIRMED = "unconfirmed"
+    """The check's backend call faulted: STOP, unconfirmed."""
+    REJECTED = "rejected"
+    """The goal is not here: drop the estimate (``reason``) and explore on."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ArrivalResult:
+    """What the arrival check found."""
+
+    verdict: ArrivalVerdict
+    """The decision."""
+    reason: str = ""
+    """Why, for ``REJECTED``."""
+    ncc: float | None = None
+    """The photometric score (None: not applicable)."""
+    offset_m: float = math.inf
+    """Where the goal registers, metres from the agent (inf: it did not)."""
+    verification: VerificationResult | None = None
+    """The re-verification, when it ran."""
+    verify_called: bool = False
+    """Whether the verifier was called (faulted or not)."""
+
+
+def grey_grid(rgb: NDArray[np.uint8], n: int = 32) -> NDArray[np.float64] | None:
+    """Zero-mean, unit-norm n x n block average of the grey image (None if flat or too small)."""
+    h, w = rgb.shape[:2]
+    if h < n or w < n:
+        return None
+    g = rgb.astype(np.float64).mean(axis=2)
+    g = g[: h // n * n, : w // n * n].reshape(n, h // n, n, w // n).mean(axis=(1, 3))
+    g -= g.mean()
+    norm = float(np.linalg.norm(g))
+    return g / norm if norm > 1e-9 else None
+
+
+def photometric_match(
+    current_rgb: NDArray[np.uint8],
+    current_intrinsics: CameraIntrinsics,
+    goal_rgb: NDArray[np.uint8],
+    goal_intrinsics: CameraIntrinsics | None,
+) -> float | None:
+    """NCC of the current view and the goal photo on a 32 x 32 grey grid.
+
+    Only when the two images come from the same camera (same size and focal
+    length within 2 %): measured in the built-in scenes, views 2 cm / 0.5 deg
+    off the goal score >= 0.96, 10 cm / 2 deg >= 0.6, unrelated views a median
+    of 0.19. None when not applicable.
+    """
+    if goal_intrinsics is None or goal_rgb.shape != current_rgb.shape:
+        return None
+    if abs(goal_intrinsics.fx - current_intrinsics.fx) > _SAME_FOCAL_REL * current_intrinsics.fx:
+        return None
+    a, b = grey_grid(current_rgb), grey_grid(goal_rgb)
+    if a is None or b is None:
+        return None
+    return float((a * b).sum())
+
+
+class ArrivalCheck:
+    """Photometric and geometric confirmation before STOP.
+
+    Args:
+        config: Tolerances and limits (the arrival fields of :class:`ApproachConfig`).
+        verifier: Re-verifies the short window.
+        localizer: Localizes the goal from that verification's prediction.
+        guard: Fault isolation and budget shared with the cascade.
+        photometric: Whether the photometric check applies (continuous driving).
+    """
+
+    def __init__(
+        self,
+        config: ApproachConfig,
+        verifier: GeometryVerifier,
+        localizer: LastMeterLocalizer,
+        guard: GeometryGuard,
+        *,
+        photometric: bool,
+    ) -> None:
+        self.config = config
+        self.verifier = verifier
+        self.localizer = localizer
+        self.guard = guard
+        self.photometric = bool(photometric)
+        self.reset()
+
+    def reset(self) -> None:
+        """New episode."""
+        self.checks = 0
+        """Checks made in this episode."""
+        self.rejected_xy: list[tuple[float, float]] = []
+        """Targets that failed a check."""
+
+    def was_rejected_near(self, xy: NDArray[np.float64]) -> bool:
+        """Whether ``xy`` lies within ``confirm_tolerance_m`` of a target that failed a check."""
+        near = self.config.confirm_tolerance_m
+        return any(math.dist(p, (xy[0], xy[1])) < near for p in self.rejected_xy)
+
+    def check(
+        self,
+        target_xy: NDArray[np.float64],
+        agent_xy: NDArray[np.float64],
+        current: Observation,
+        goal: GeometryView,
+        short_window: Sequence[Observation],
+        step: int,
+        notes: list[Event],
+    ) -> ArrivalResult:
+        """Check the arrival at ``target_xy``.
+
+        Args:
+            target_xy: (2,) the estimate's target (remembered when rejected).
+            agent_xy: (2,) where the agent stands.
+            current: The newest frame.
+            goal: The goal view.
+            short_window: The short window, reference first.
+            step: The step index.
+            notes: Diagnostic events are appended here.
+        """
+        ap = self.config
+        if not ap.confirm_on_arrival or self.checks >= ap.max_confirmations or self.guard.exhausted:
+            return ArrivalResult(ArrivalVerdict.NOT_CHECKED)
+        self.checks += 1
+        ncc = (
+            photometric_match(current.rgb, current.intrinsics, goal.rgb, goal.intrinsics)
+            if self.photometric
+            else None
+        )
+        if ncc is not None and ncc < ap.photometric_min_ncc:
+            return self._reject(
+                target_xy,
+                f"the view here matches the goal photo with NCC {ncc:.2f} < {ap.photometric_min_ncc}",
+                ncc=ncc,
+            )
+        if ncc is not None:
+            notes.append(
+                Event(
+                    EventKind.ARRIVAL_VIEW_MATCHED,
+                    f"arrival view matches the goal photo (NCC {ncc:.2f})",
+                )
+            )
+        frames = tuple(short_window)
+        ver = self.guard.call("confirm", lambda: self.verifier.verify(frames, goal), step, notes)
+        if ver is None:
+            return ArrivalResult(ArrivalVerdict.UNCONFIRMED, ncc=ncc, verify_called=True)
+        offset = math.inf
+        if ver.accepted and ver.prediction is not None:
+            try:
+                loc = self.localizer.localize_prediction(frames, ver.prediction)
+            except Exception as exc:  # a malformed prediction: treat as unconfirmed
+                notes.append(Event(EventKind.ARRIVAL_CHECK_ERROR, f"arrival check failed: {exc!r}"))
+            else:
+                if loc.goal_world_from_cam is not None:
+                    offset = float(np.hypot(*(loc.goal_world_from_cam[:2, 3] - agent_xy)))
+        if offset <= ap.confirm_tolerance_m:
+            notes.append(
+                Event(
+                    EventKind.ARRIVAL_CONFIRMED,
+                    f"arrival confirmed: the goal registers {offset:.2f} m away",
+                )
+            )
+            return ArrivalResult(
+                ArrivalVerdict.CONFIRMED,
+                ncc=ncc,
+                offset_m=offset,
+                verification=ver,
+                verify_called=True,
+            )
+        why = ver.reason or f"the goal registers {offset:.2f} m away"
+        return self._reject(target_xy, why, ncc=ncc, offset_m=offset, verification=ver)
+
+    def _reject(
+        self,
+        target_xy: NDArray[np.float64],
+        why: str,
+        *,
+        ncc: float | None,
+        offset_m: float = math.inf,
+        verification: VerificationResult | None = None,
+    ) -> ArrivalResult:
+        self.rejected_xy.append((float(target_xy[0]), float(target_xy[1])))
+        return ArrivalResult(
+            ArrivalVerdict.REJECTED,
+            reason=f"arrival check failed ({why})",
+            ncc=ncc,
+            offset_m=offset_m,
+            verification=verification,
+            verify_called=verification is not None,
+        )

@@ -1,0 +1,345 @@
+"""The semantic-to-geometric cascade controller (paper Fig. 2, DESIGN.md section 1).
+
+Each step :meth:`CascadeController.step` decides whether the geometry backend
+runs (the relevance gate, cool-downs after rejections and faults, the scan
+clock, the refinement period, the per-episode budget), runs the
+:class:`~anyimagenav.localization.GeometryVerifier` on the short window
+(Eq. 7-8) and, on acceptance, the
+:class:`~anyimagenav.localization.LastMeterLocalizer` on the long window
+(Eq. 9), with the short-window registration as an optional fallback. It
+returns a :class:`CascadeOutcome`; the caller places the goal target and
+offers it to the :class:`~anyimagenav.localization.PoseRefiner` (Eq. 10)
+through :meth:`CascadeController.offer`.
+
+:class:`GeometryGuard` is the fault isolation every backend call goes through:
+exceptions, time-outs and malformed output become a ``None`` result, a counted
+fault and a cool-down, never an exception.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Generic, TypeVar
+
+from anyimagenav.backends.base import GeometryView
+from anyimagenav.errors import ConfigError
+from anyimagenav.localization.keyframes import KeyframeMemory
+from anyimagenav.localization.localizer import LastMeterLocalizer, LocalizationResult
+from anyimagenav.localization.refiner import PoseRefiner
+from anyimagenav.localization.verifier import GeometryVerifier, VerificationResult
+from anyimagenav.navigation._checks import check_positive
+from anyimagenav.navigation.events import Event, EventKind, has_kind
+
+__all__ = [
+    "CascadeConfig",
+    "CascadeController",
+    "CascadeOutcome",
+    "CascadeStatus",
+    "GeometryGuard",
+]
+
+_LOG = logging.getLogger(__name__)
+T = TypeVar("T")
+E = TypeVar("E")
+
+
+@dataclass(frozen=True, slots=True)
+class CascadeConfig:
+    """When the geometry backend is called (the gate exists to keep calls rare)."""
+
+    verify_cooldown_steps: int = 2
+    """After a rejected verification, wait this many steps before verifying again."""
+    fault_cooldown_steps: int = 5
+    """After a backend fault (exception, timeout, non-finite output), wait this many steps."""
+    refine_every_steps: int = 1
+    """During the approach, re-evaluate S_conf every this many steps (paper: every step)."""
+    max_geometry_calls: int = 150
+    """Hard budget of geometry-backend calls per episode (verification + localization)."""
+    geometry_timeout_s: float | None = 10.0
+    """A call that takes longer is treated as a fault and its result discarded
+    (Python cannot pre-empt a running call; a robot should also bound it inside the backend)."""
+    retry_after_steps: int = 8
+    """A failed localization blocks retries at the same or lower S_conf; after this many
+    steps (the window has changed) any confidence may retry."""
+    short_window_fallback: bool = False
+    """When the long window is rejected, try the verification's own registration.
+    Off by default: measured with the weight-free backend, the long window's
+    rejections were mostly right (the short window had registered a repeated
+    texture 3 m away with high confidence)."""
+    gate_always_open: bool = False
+    """Ignore S_rel and verify whenever the cooldown allows (an ablation; costs many calls)."""
+
+    def __post_init__(self) -> None:
+        for name in ("verify_cooldown_steps", "fault_cooldown_steps", "retry_after_steps"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"CascadeConfig.{name} must be >= 0")
+        if self.refine_every_steps < 1 or self.max_geometry_calls < 0:
+            raise ConfigError("CascadeConfig: refine_every_steps >= 1, max_geometry_calls >= 0")
+        if self.geometry_timeout_s is not None:
+            check_positive("CascadeConfig", "geometry_timeout_s", self.geometry_timeout_s)
+
+
+class GeometryGuard:
+    """Fault isolation and the call budget for geometry-backend calls.
+
+    Args:
+        config: Budget, time-out and fault cool-down.
+    """
+
+    def __init__(self, config: CascadeConfig | None = None) -> None:
+        self.config = config if config is not None else CascadeConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """New episode."""
+        self.calls = 0
+        """Calls made (faulted ones included)."""
+        self.faults = 0
+        """Faults survived."""
+        self.fault_until = -1
+        """No call before this step (the fault cool-down)."""
+
+    @property
+    def exhausted(self) -> bool:
+        """Whether ``max_geometry_calls`` calls were made."""
+        return self.calls >= self.config.max_geometry_calls
+
+    def cooling_down(self, step: int) -> bool:
+        """Whether ``step`` is inside a fault cool-down."""
+        return step < self.fault_until
+
+    def call(self, what: str, fn: Callable[[], T], step: int, notes: list[Event]) -> T | None:
+        """Run ``fn`` once; None (and a noted, cooled-down fault) on an exception or a time-out."""
+        timeout = self.config.geometry_timeout_s
+        self.calls += 1
+        t0 = time.perf_counter()
+        try:
+            out = fn()
+        except Exception as exc:  # any backend fault is survived (logged, cooled down)
+            self._fault(step, notes, Event(EventKind.GEOMETRY_FAULT, f"{what} fault: {exc!r}"))
+            return None
+        elapsed = time.perf_counter() - t0
+        if timeout is not None and elapsed > timeout:
+            msg = f"{what} timed out ({elapsed:.1f} s > {timeout} s); result discarded"
+            self._fault(step, notes, Event(EventKind.GEOMETRY_TIMEOUT, msg))
+            return None
+        return out
+
+    def _fault(self, step: int, notes: list[Event], event: Event) -> None:
+        self.faults += 1
+        notes.append(event)
+        _LOG.warning("step %d: %s", step, event.detail)
+        self.fault_until = step + self.config.fault_cooldown_steps + 1
+
+
+class CascadeStatus(enum.Enum):
+    """What one cascade step came to."""
+
+    IDLE = "idle"
+    """Nothing ran (gate closed, cool-down, short window not full, refinement not due)."""
+    BUDGET_EXHAUSTED = "budget_exhausted"
+    """The per-episode call budget is spent."""
+    FAULT = "fault"
+    """The verification call faulted (cooled down)."""
+    REJECTED = "rejected"
+    """Verification rejected the goal (Eq. 8: S_conf <= tau, or no pose)."""
+    NOT_BETTER = "not_better"
+    """Accepted, but the refiner wants no localization at this confidence (Eq. 10)."""
+    LOCALIZATION_FAILED = "localization_failed"
+    """The localizer rejected, or its call faulted."""
+    LOCALIZED = "localized"
+    """A goal pose: place its target and :meth:`CascadeController.offer` it."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class CascadeOutcome:
+    """The result of one cascade step."""
+
+    status: CascadeStatus
+    """What happened."""
+    verification: VerificationResult | None = None
+    """The verifier's result, when it ran and did not fault."""
+    localization: LocalizationResult | None = None
+    """The localizer's result (after the fallback), when it ran and did not fault."""
+    verify_called: bool = False
+    """Whether the verifier was called (faulted or not)."""
+    localize_called: bool = False
+    """Whether the localizer was called (faulted or not)."""
+
+    @property
+    def s_conf(self) -> float | None:
+        """S_conf of the verification (None without one)."""
+        return None if self.verification is None else self.verification.s_conf
+
+
+class CascadeController(Generic[E]):
+    """Gate -> verify (short window) -> localize (long window), with cool-downs and a budget.
+
+    Args:
+        config: Cool-downs, budget, fallback.
+        verifier: Eq. 7-8 on the short window.
+        localizer: Eq. 9 on the long window.
+        refiner: Eq. 10; keeps the best-confidence estimate (of the caller's type ``E``).
+        guard: Fault isolation shared with other callers of the backend.
+        scan_verify_every_steps: While scanning, verify every this many steps regardless of the gate.
+    """
+
+    def __init__(
+        self,
+        config: CascadeConfig,
+        verifier: GeometryVerifier,
+        localizer: LastMeterLocalizer,
+        refiner: PoseRefiner[E],
+        guard: GeometryGuard,
+        *,
+        scan_verify_every_steps: int = 2,
+    ) -> None:
+        self.config = config
+        self.verifier = verifier
+        self.localizer = localizer
+        self.refiner = refiner
+        self.guard = guard
+        self.scan_verify_every_steps = int(scan_verify_every_steps)
+        self.reset()
+
+    def reset(self) -> None:
+        """New episode (the refiner and guard are reset by their owner)."""
+        self._cooldown_until = -1
+        self._last_scan_verify = -(10**9)
+        self._last_failure_step = -(10**9)
+        self._last_refine_step = -(10**9)
+
+    def restart_scan_clock(self, step: int) -> None:
+        """A scan started at ``step``: its first verification is due ``scan_verify_every_steps`` later."""
+        self._last_scan_verify = step
+
+    def record_failure(self, s_conf: float, step: int) -> None:
+        """A localization at ``s_conf`` failed (blocks retries at or below it for a while)."""
+        self.refiner.record_failure(s_conf)
+        self._last_failure_step = step
+
+    def drop(self, s_conf: float) -> None:
+        """The pursued estimate (of confidence ``s_conf``) was dropped."""
+        self.refiner.reset()
+        self.refiner.record_failure(s_conf)
+
+    def offer(self, s_conf: float, estimate: E) -> bool:
+        """Offer a placed estimate to the refiner; True when it becomes the one to pursue."""
+        return self.refiner.update(s_conf, estimate)
+
+    def step(
+        self,
+        step: int,
+        memory: KeyframeMemory,
+        goal: GeometryView,
+        notes: list[Event],
+        *,
+        gate_open: bool,
+        scanning: bool,
+        has_estimate: bool,
+    ) -> CascadeOutcome:
+        """One cascade step.
+
+        Args:
+            step: The step index.
+            memory: Keyframes (the short and long windows).
+            goal: The goal view.
+            notes: Diagnostic events are appended here.
+            gate_open: Whether the relevance gate opened this step.
+            scanning: Whether a scan (look-around) is running: verify on the scan clock.
+            has_estimate: Whether an estimate is pursued: refine on the refinement clock.
+        """
+        cfg = self.config
+        idle = CascadeOutcome(CascadeStatus.IDLE)
+        if self.guard.cooling_down(step) or len(memory) < memory.config.short_m:
+            return idle
+        if not has_estimate:
+            if scanning:
+                # While scanning, verify every few steps whatever the gate says: the
+                # scan exists because this place looked relevant.
+                if step - self._last_scan_verify < self.scan_verify_every_steps:
+                    return idle
+                self._last_scan_verify = step
+            elif not gate_open or step < self._cooldown_until:
+                return idle
+        else:
+            if not self.refiner.config.enabled:
+                return idle
+            if step - self._last_refine_step < cfg.refine_every_steps:
+                return idle
+            self._last_refine_step = step
+        if self.guard.exhausted:
+            if not has_kind(notes, EventKind.BUDGET_EXHAUSTED):
+                notes.append(Event(EventKind.BUDGET_EXHAUSTED, "geometry budget exhausted"))
+            return CascadeOutcome(CascadeStatus.BUDGET_EXHAUSTED)
+        window = memory.short()
+        ver = self.guard.call(
+            "verify", lambda: self.verifier.verify(window.frames, goal), step, notes
+        )
+        if ver is None:
+            return CascadeOutcome(CascadeStatus.FAULT, verify_called=True)
+        if not ver.accepted:
+            notes.append(
+                Event(EventKind.VERIFICATION_REJECTED, f"verification rejected: {ver.reason}")
+            )
+            if not has_estimate:
+                self._cooldown_until = step + cfg.verify_cooldown_steps + 1
+            return CascadeOutcome(CascadeStatus.REJECTED, ver, verify_called=True)
+        if step - self._last_failure_step >= cfg.retry_after_steps:
+            self.refiner.clear_failures()
+        if not self.refiner.offer(ver.s_conf):
+            return CascadeOutcome(CascadeStatus.NOT_BETTER, ver, verify_called=True)
+        if self.guard.exhausted:
+            notes.append(Event(EventKind.BUDGET_EXHAUSTED, "geometry budget exhausted"))
+            return CascadeOutcome(CascadeStatus.BUDGET_EXHAUSTED, ver, verify_called=True)
+        long_win = memory.long()
+        loc = self.guard.call(
+            "localize", lambda: self.localizer.localize(long_win.frames, goal), step, notes
+        )
+        if loc is None:
+            self.record_failure(ver.s_conf, step)
+            return CascadeOutcome(
+                CascadeStatus.LOCALIZATION_FAILED, ver, verify_called=True, localize_called=True
+            )
+        if not loc.accepted and cfg.short_window_fallback and ver.prediction is not None:
+            # The long window can fail where the short one registered (e.g. far
+            # keyframes add outliers); the verification's own registration is a
+            # second opinion that costs no backend call.
+            try:
+                short_loc = self.localizer.localize_prediction(window.frames, ver.prediction)
+            except Exception as exc:  # a malformed prediction: keep the first answer
+                notes.append(
+                    Event(
+                        EventKind.SHORT_WINDOW_FAILED, f"short-window localization failed: {exc!r}"
+                    )
+                )
+            else:
+                if short_loc.accepted:
+                    notes.append(
+                        Event(
+                            EventKind.SHORT_WINDOW_USED,
+                            f"long window rejected ({loc.reason}); using the short window's registration",
+                        )
+                    )
+                    loc = short_loc
+        if not loc.accepted or loc.goal_world_from_cam is None:
+            notes.append(
+                Event(EventKind.LOCALIZATION_REJECTED, f"localization rejected: {loc.reason}")
+            )
+            self.record_failure(ver.s_conf, step)
+            if not has_estimate:
+                self._cooldown_until = step + cfg.verify_cooldown_steps + 1
+            return CascadeOutcome(
+                CascadeStatus.LOCALIZATION_FAILED,
+                ver,
+                loc,
+                verify_called=True,
+                localize_called=True,
+            )
+        return CascadeOutcome(
+            CascadeStatus.LOCALIZED, ver, loc, verify_called=True, localize_called=True
+        )

@@ -1,0 +1,248 @@
+"""Scans and revisits: where to turn a full circle, and what to do when no frontier is left.
+
+:class:`ScanScheduler` runs the initial look-around, starts a scan (a full turn,
+verifying as it turns) where the gate opened but verification rejected, and,
+once no frontier is reachable, revisits the most goal-like places seen and
+scans there before giving up. It keeps its own record of the gate score at
+each place (:meth:`ScanScheduler.note_view`), never the agent's trace.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from anyimagenav.errors import ConfigError
+from anyimagenav.navigation._checks import check_positive
+from anyimagenav.navigation.costmap import Costmap
+from anyimagenav.navigation.events import Event, EventKind
+from anyimagenav.planning.result import PlanResult
+
+__all__ = ["ExploreConfig", "FallbackOutcome", "FallbackStatus", "ScanScheduler"]
+
+# The look-around records its place again only after moving this far.
+_SAME_PLACE_M = 0.3
+
+
+@dataclass(frozen=True, slots=True)
+class ExploreConfig:
+    """Look-around, scans, revisits and frontier handling."""
+
+    look_around: bool = True
+    """Turn a full circle before anything else, so the map and the relevance start 360 deg wide."""
+    look_around_turns: int = 12
+    """Turns of the initial look-around (12 x 30 deg = 360 deg)."""
+    frontier_min_size_m: float = 0.5
+    """Frontier segments shorter than this are ignored (sensor speckle)."""
+    frontier_every_steps: int = 5
+    """Re-extract and re-score frontiers every this many steps (sooner when the target is dropped)."""
+    max_frontier_distance_m: float | None = 30.0
+    """Geodesic distances to frontiers are marched this far at most (cost bound)."""
+    frontier_reached_m: float = 0.5
+    """A frontier (or a revisited place) counts as reached within this distance."""
+    max_frontier_plan_failures: int = 3
+    """Consecutive planning failures toward one frontier before it is blacklisted."""
+    scan_on_gate: bool = True
+    """When the gate opens but verification rejects, turn a full circle there (verifying
+    as it turns): the goal may be beside or behind the agent."""
+    scan_spacing_m: float = 1.5
+    """No new scan within this distance of an earlier one."""
+    scan_verify_every_steps: int = 2
+    """While scanning, verify every this many steps regardless of the gate."""
+    max_scans: int = 10
+    """Scans per episode (the initial look-around included)."""
+    max_revisits: int = 10
+    """With no frontier left, revisit this many of the most goal-like places seen and scan there."""
+    revisit_spacing_m: float = 0.75
+    """Revisited places are at least this far from every earlier scan."""
+    no_frontier_turns: int = 12
+    """With no frontier left, turn in place this many steps before giving up (STOP)."""
+
+    def __post_init__(self) -> None:
+        if (
+            min(self.look_around_turns, self.no_frontier_turns, self.max_scans, self.max_revisits)
+            < 0
+        ):
+            raise ConfigError("ExploreConfig: turn, scan and revisit counts must be >= 0")
+        if self.scan_verify_every_steps < 1:
+            raise ConfigError("ExploreConfig.scan_verify_every_steps must be >= 1")
+        check_positive("ExploreConfig", "scan_spacing_m", self.scan_spacing_m, zero_ok=True)
+        check_positive("ExploreConfig", "revisit_spacing_m", self.revisit_spacing_m, zero_ok=True)
+        if self.max_frontier_plan_failures < 1 or self.frontier_every_steps < 1:
+            raise ConfigError(
+                "ExploreConfig: max_frontier_plan_failures and frontier_every_steps must be >= 1"
+            )
+        check_positive(
+            "ExploreConfig", "frontier_min_size_m", self.frontier_min_size_m, zero_ok=True
+        )
+        if self.max_frontier_distance_m is not None:
+            check_positive("ExploreConfig", "max_frontier_distance_m", self.max_frontier_distance_m)
+        check_positive("ExploreConfig", "frontier_reached_m", self.frontier_reached_m)
+
+
+class FallbackStatus(enum.Enum):
+    """What to do when no frontier is reachable (:meth:`ScanScheduler.no_frontier`)."""
+
+    FOLLOW = "follow"
+    """Follow ``plan`` to a revisited place."""
+    SCAN = "scan"
+    """A scan started at a revisited place: turn (one scan increment)."""
+    TURN = "turn"
+    """Turn in place and look again."""
+    GIVE_UP = "give_up"
+    """Nothing left to explore: STOP."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class FallbackOutcome:
+    """The scheduler's answer when no frontier is reachable."""
+
+    status: FallbackStatus
+    """What to do."""
+    plan: PlanResult | None = None
+    """The plan for ``FOLLOW``."""
+    target_xy: NDArray[np.float64] | None = None
+    """The revisited place for ``FOLLOW``."""
+
+
+class ScanScheduler:
+    """Look-around turns, scans where the gate opened, revisits of goal-like places.
+
+    Args:
+        config: Scan and revisit settings.
+
+    Example:
+        >>> sched = ScanScheduler(ExploreConfig(look_around_turns=2))
+        >>> [sched.look_around(np.zeros(2)) for _ in range(3)]
+        [True, True, False]
+    """
+
+    def __init__(self, config: ExploreConfig | None = None) -> None:
+        self.config = config if config is not None else ExploreConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """New episode: the initial look-around (if configured) is pending."""
+        ex = self.config
+        self.turns_left = ex.look_around_turns if ex.look_around else 0
+        """Turns left of the running scan."""
+        self.scans: list[tuple[float, float]] = []
+        """Places scanned (or given up as revisit targets)."""
+        self.revisits = 0
+        """Revisits started."""
+        self._revisit: NDArray[np.float64] | None = None
+        self._views: list[tuple[float, tuple[float, float]]] = []
+        self._no_frontier_turns = 0
+
+    # ------------------------------------------------------------------ scans
+    def note_view(self, xy: NDArray[np.float64], gate_score: float | None) -> None:
+        """Remember the gate score of the view at ``xy`` (revisits go to the best ones)."""
+        if gate_score is not None:
+            self._views.append((float(gate_score), (float(xy[0]), float(xy[1]))))
+
+    def look_around(self, xy: NDArray[np.float64]) -> bool:
+        """One step of a running scan: True to turn once more, False when the scan is over."""
+        if not self.scans or math.dist(self.scans[-1], (xy[0], xy[1])) > _SAME_PLACE_M:
+            self.scans.append((float(xy[0]), float(xy[1])))
+        if self.turns_left > 0:
+            self.turns_left -= 1
+            return True
+        return False
+
+    def start_scan(
+        self, xy: NDArray[np.float64], why: str, notes: list[Event], *, revisit: bool = False
+    ) -> bool:
+        """Start a 360 degree scan here unless one was done nearby (bounded per episode)."""
+        ex = self.config
+        if not revisit and (not ex.scan_on_gate or len(self.scans) > ex.max_scans):
+            return False
+        spacing = ex.revisit_spacing_m if revisit else ex.scan_spacing_m
+        if any(math.dist(p, (xy[0], xy[1])) < spacing for p in self.scans):
+            return False
+        self.scans.append((float(xy[0]), float(xy[1])))
+        self.turns_left = ex.look_around_turns
+        notes.append(Event(EventKind.SCAN_STARTED, f"scan started: {why}"))
+        return True
+
+    # ------------------------------------------------------------------ no frontier
+    def frontier_found(self) -> None:
+        """A frontier (or revisit) is being followed: the give-up count restarts."""
+        self._no_frontier_turns = 0
+
+    def no_frontier(
+        self, xy: NDArray[np.float64], yaw_rad: float, costmap: Costmap, notes: list[Event]
+    ) -> FallbackOutcome:
+        """No frontier is reachable: clear the blocked cells, revisit, turn, or give up."""
+        self._no_frontier_turns += 1
+        notes.append(Event(EventKind.NO_FRONTIER, "no reachable frontier"))
+        if costmap.blocked.clear():
+            # nav2's "clear costmap" recovery: the cells marked after collisions may be
+            # what cuts the agent off; forget them and re-plan next step.
+            notes.append(Event(EventKind.BLOCKED_CLEARED, "cleared blocked cells"))
+        revisit = self._revisit_step(xy, yaw_rad, costmap, notes)
+        if revisit is not None:
+            return revisit
+        if self._no_frontier_turns > self.config.no_frontier_turns:
+            return FallbackOutcome(FallbackStatus.GIVE_UP)
+        return FallbackOutcome(FallbackStatus.TURN)
+
+    def _revisit_step(
+        self, xy: NDArray[np.float64], yaw: float, costmap: Costmap, notes: list[Event]
+    ) -> FallbackOutcome | None:
+        """Go back to the most goal-like unscanned place and scan there."""
+        ex = self.config
+        for _ in range(3):
+            if self._revisit is None:
+                if self.revisits >= ex.max_revisits:
+                    return None
+                self._revisit = self.best_unscanned_place()
+                if self._revisit is None:
+                    return None
+                self.revisits += 1
+                notes.append(
+                    Event(
+                        EventKind.REVISIT,
+                        f"revisit {self.revisits}/{ex.max_revisits}: "
+                        f"({self._revisit[0]:.2f}, {self._revisit[1]:.2f})",
+                    )
+                )
+            target = self._revisit
+            if float(np.hypot(*(target - xy))) <= ex.frontier_reached_m:
+                self._revisit = None
+                if self._scan_here(xy, notes):
+                    return FallbackOutcome(FallbackStatus.SCAN)
+                continue
+            plan = costmap.plan(xy, yaw, target, notes)
+            if plan is not None and plan.ok and plan.reached:
+                self._revisit = None
+                if self._scan_here(xy, notes):
+                    return FallbackOutcome(FallbackStatus.SCAN)
+                continue
+            if plan is None or not plan.ok:
+                self.scans.append((float(target[0]), float(target[1])))  # give it up
+                self._revisit = None
+                continue
+            self._no_frontier_turns = 0
+            return FallbackOutcome(FallbackStatus.FOLLOW, plan, target)
+        return None
+
+    def _scan_here(self, xy: NDArray[np.float64], notes: list[Event]) -> bool:
+        if not self.start_scan(xy, "revisiting a goal-like place", notes, revisit=True):
+            return False
+        self.turns_left -= 1  # this step makes the scan's first turn
+        return True
+
+    def best_unscanned_place(self) -> NDArray[np.float64] | None:
+        """The place of the highest gate score at least ``revisit_spacing_m`` from every scan."""
+        spacing = self.config.revisit_spacing_m
+        best: tuple[float, tuple[float, float]] | None = None
+        for score, xy in self._views:
+            if any(math.dist(p, xy) < spacing for p in self.scans):
+                continue
+            if best is None or score > best[0]:
+                best = (score, xy)
+        return None if best is None else np.array(best[1], dtype=np.float64)
