@@ -18,6 +18,7 @@ import numpy as np
 
 from anyimagenav.actions import DiscreteAction
 from anyimagenav.agent.agent import AnyImageNavAgent
+from anyimagenav.agent.outcomes import StopReason
 from anyimagenav.agent.trace import NavState
 from anyimagenav.errors import ConfigError
 from anyimagenav.eval import metrics
@@ -134,10 +135,10 @@ def failure_label(
             ):
                 return "premature_acceptance"
             return "wrong_pose"
-        if agent.stop_reason == "stuck" or agent.was_stuck:
+        if agent.stop_reason is StopReason.STUCK or agent.was_stuck:
             return "stuck"
         return "wrong_pose"
-    if agent.stop_reason == "stuck":
+    if agent.stop_reason is StopReason.STUCK:
         return "stuck"
     for r in agent.trace:
         if (
@@ -229,7 +230,7 @@ def run_episode(
         geometry_calls=agent.geometry_calls,
         faults=agent.faults,
         failure=failure_label(agent, gt, success=ok, success_distance_m=success_distance_m),
-        stop_reason=agent.stop_reason if stopped else "simulator step limit",
+        stop_reason=str(agent.stop_reason) if stopped else "simulator step limit",
         success_distance_m=success_distance_m,
         estimate_error_m=est_err,
         estimate_heading_error_deg=est_head,
