@@ -1,0 +1,117 @@
+"""ArrivalCheck: the photometric score on plain images, the geometric confirmation scripted."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import pytest
+
+from anyimagenav.backends.base import GeometryView
+from anyimagenav.localization import LocalizationResult, VerificationResult
+from anyimagenav.navigation import (
+    ApproachConfig,
+    ArrivalCheck,
+    ArrivalVerdict,
+    CascadeConfig,
+    EventKind,
+    GeometryGuard,
+    grey_grid,
+    photometric_match,
+)
+from anyimagenav.types import CameraIntrinsics, Observation
+
+K = CameraIntrinsics.from_hfov(64, 64, 90.0)
+RNG = np.random.default_rng(0)
+IMG = RNG.integers(0, 255, (64, 64, 3), dtype=np.uint8)
+OTHER = RNG.integers(0, 255, (64, 64, 3), dtype=np.uint8)
+
+
+def test_grey_grid_and_ncc() -> None:
+    assert grey_grid(np.full((64, 64, 3), 7, np.uint8)) is None  # flat
+    assert grey_grid(IMG[:16, :16]) is None  # smaller than 32 x 32
+    g = grey_grid(IMG)
+    assert g is not None and g.shape == (32, 32)
+    assert abs(float(g.sum())) < 1e-9 and float(np.linalg.norm(g)) == pytest.approx(1.0)
+    assert photometric_match(IMG, K, IMG, K) == pytest.approx(1.0)
+    assert photometric_match(IMG, K, (255 - IMG).astype(np.uint8), K) == pytest.approx(-1.0)
+    assert abs(photometric_match(IMG, K, OTHER, K) or 1.0) < 0.2  # type: ignore[arg-type]
+    assert photometric_match(IMG, K, IMG, None) is None  # unknown goal camera
+    assert photometric_match(IMG, K, IMG, CameraIntrinsics.from_hfov(64, 64, 60.0)) is None
+    assert photometric_match(IMG, K, IMG[:32], K) is None
+
+
+class Verifier:
+    def __init__(self, accepted: bool = True, crash: bool = False) -> None:
+        self.accepted, self.crash = accepted, crash
+
+    def verify(self, frames: Sequence[Observation], goal: GeometryView) -> VerificationResult:
+        if self.crash:
+            raise RuntimeError("backend down")
+        pred: Any = object()  # the scripted localizer ignores it
+        return VerificationResult(
+            self.accepted, 0.3, "" if self.accepted else "rejected", prediction=pred
+        )
+
+
+class Localizer:
+    def __init__(self, goal_x: float) -> None:
+        self.goal_x = goal_x
+
+    def localize_prediction(
+        self, frames: Sequence[Observation], pred: object
+    ) -> LocalizationResult:
+        pose = np.eye(4)
+        pose[0, 3] = self.goal_x
+        return LocalizationResult(True, "", goal_world_from_cam=pose)
+
+
+def check(
+    verifier: Any, localizer: Any, *, rgb: np.ndarray = IMG, photometric: bool = True, **cfg: Any
+) -> tuple[ArrivalCheck, Any, list]:
+    arrival = ArrivalCheck(
+        ApproachConfig(**cfg),
+        verifier,
+        localizer,
+        GeometryGuard(CascadeConfig()),
+        photometric=photometric,
+    )
+    cur = Observation(rgb, np.ones((64, 64), np.float32), np.eye(4), K)
+    notes: list = []
+    res = arrival.check(
+        np.zeros(2), np.zeros(2), cur, GeometryView(rgb=IMG, intrinsics=K), [cur], 5, notes
+    )
+    return arrival, res, notes
+
+
+def test_confirmed_within_tolerance() -> None:
+    _, res, notes = check(Verifier(), Localizer(0.3))
+    assert res.verdict is ArrivalVerdict.CONFIRMED and res.offset_m == pytest.approx(0.3)
+    assert res.ncc == pytest.approx(1.0) and res.verify_called
+    assert [e.kind for e in notes] == [EventKind.ARRIVAL_VIEW_MATCHED, EventKind.ARRIVAL_CONFIRMED]
+
+
+def test_rejections_are_remembered() -> None:
+    arrival, res, _ = check(Verifier(), Localizer(0.6))  # registers 0.6 m > 0.5 m away
+    assert res.verdict is ArrivalVerdict.REJECTED and res.offset_m == pytest.approx(0.6)
+    assert arrival.was_rejected_near(np.array([0.4, 0.0]))
+    assert not arrival.was_rejected_near(np.array([0.6, 0.0]))
+    _, res, _ = check(Verifier(accepted=False), Localizer(0.0))
+    assert res.verdict is ArrivalVerdict.REJECTED and res.offset_m == float("inf")
+    # Photometric: a different view here is rejected before any backend call.
+    arrival, res, _ = check(Verifier(crash=True), Localizer(0.0), rgb=OTHER)
+    assert res.verdict is ArrivalVerdict.REJECTED and not res.verify_called
+    assert arrival.guard.calls == 0 and res.ncc is not None and res.ncc < 0.9
+    # Not applicable (discrete driving): straight to the geometric check.
+    _, res, _ = check(Verifier(), Localizer(0.1), rgb=OTHER, photometric=False)
+    assert res.verdict is ArrivalVerdict.CONFIRMED and res.ncc is None
+
+
+def test_fault_limit_and_switch() -> None:
+    arrival, res, _ = check(Verifier(crash=True), Localizer(0.0))
+    assert res.verdict is ArrivalVerdict.UNCONFIRMED and arrival.guard.faults == 1
+    _, res, _ = check(Verifier(), Localizer(0.0), confirm_on_arrival=False)
+    assert res.verdict is ArrivalVerdict.NOT_CHECKED
+    _, res, _ = check(Verifier(), Localizer(0.0), max_confirmations=0)
+    assert res.verdict is ArrivalVerdict.NOT_CHECKED

@@ -1,0 +1,92 @@
+"""ScanScheduler: look-around, scan spacing and budget, revisits from its own view record."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from anyimagenav.mapping import GridSpec, OccupancyMap, OccupancyMapConfig
+from anyimagenav.navigation import (
+    BlockedCells,
+    Costmap,
+    EventKind,
+    ExploreConfig,
+    FallbackStatus,
+    ScanScheduler,
+)
+from anyimagenav.planning import SafeFMMPlanner
+
+SPEC = GridSpec(origin_xy_m=(0.0, 0.0), cell_m=0.1, shape=(40, 40))
+
+
+def costmap() -> Costmap:
+    occ = OccupancyMap(OccupancyMapConfig(cell_m=0.1), spec=SPEC)
+    return Costmap(occ, BlockedCells(0.1, body_radius_m=0.18, cell_m=0.1), SafeFMMPlanner())
+
+
+def test_look_around_counts_turns_and_records_places() -> None:
+    sched = ScanScheduler(ExploreConfig(look_around_turns=2))
+    assert [sched.look_around(np.zeros(2)) for _ in range(3)] == [True, True, False]
+    assert sched.scans == [(0.0, 0.0)]
+    sched.look_around(np.array([0.4, 0.0]))  # moved more than 0.3 m: a new place
+    assert sched.scans == [(0.0, 0.0), (0.4, 0.0)]
+    assert ScanScheduler(ExploreConfig(look_around=False)).turns_left == 0
+
+
+def test_scan_spacing_and_switch() -> None:
+    sched = ScanScheduler(ExploreConfig(look_around_turns=12))
+    notes: list = []
+    assert sched.start_scan(np.zeros(2), "test", notes)
+    assert sched.turns_left == 12 and [e.kind for e in notes] == [EventKind.SCAN_STARTED]
+    assert not sched.start_scan(np.array([1.4, 0.0]), "test", notes)  # within 1.5 m
+    assert sched.start_scan(np.array([1.6, 0.0]), "test", notes)
+    off = ScanScheduler(ExploreConfig(scan_on_gate=False))
+    assert not off.start_scan(np.zeros(2), "test", [])
+    # A revisit scan ignores the switch and uses the revisit spacing (0.75 m).
+    assert off.start_scan(np.zeros(2), "test", [], revisit=True)
+    assert off.start_scan(np.array([0.8, 0.0]), "test", [], revisit=True)
+    capped = ScanScheduler(ExploreConfig(max_scans=0))
+    capped.scans.append((9.0, 9.0))
+    assert not capped.start_scan(np.zeros(2), "test", [])
+
+
+def test_best_unscanned_place_uses_the_noted_views() -> None:
+    sched = ScanScheduler(ExploreConfig(revisit_spacing_m=0.75))
+    sched.note_view(np.array([0.0, 0.0]), 0.9)  # will be scanned: excluded
+    sched.note_view(np.array([2.0, 0.0]), 0.5)
+    sched.note_view(np.array([3.0, 0.0]), 0.7)
+    sched.note_view(np.array([4.0, 0.0]), 0.7)  # a tie keeps the first
+    sched.note_view(np.array([5.0, 0.0]), None)  # no score (feature fault): ignored
+    sched.scans.append((0.1, 0.0))
+    np.testing.assert_array_equal(sched.best_unscanned_place(), [3.0, 0.0])
+    sched.scans.append((3.2, 0.0))
+    np.testing.assert_array_equal(sched.best_unscanned_place(), [4.0, 0.0])
+
+
+def test_no_frontier_turns_then_gives_up() -> None:
+    cm = costmap()
+    sched = ScanScheduler(ExploreConfig(no_frontier_turns=2, max_revisits=0))
+    cm.blocked.add_collision(np.array([1.0, 1.0]), 0.0)
+    notes: list = []
+    got = [sched.no_frontier(np.array([1.0, 1.0]), 0.0, cm, notes).status for _ in range(3)]
+    assert got == [FallbackStatus.TURN, FallbackStatus.TURN, FallbackStatus.GIVE_UP]
+    assert [e.kind for e in notes].count(EventKind.BLOCKED_CLEARED) == 1 and len(cm.blocked) == 0
+    sched.frontier_found()
+    assert sched.no_frontier(np.array([1.0, 1.0]), 0.0, cm, []).status is FallbackStatus.TURN
+
+
+def test_revisit_scans_a_goal_like_place_or_drives_there() -> None:
+    cm = costmap()
+    sched = ScanScheduler(ExploreConfig(look_around_turns=12))
+    sched.scans.append((0.5, 0.5))
+    sched.note_view(np.array([1.5, 0.5]), 0.8)
+    sched.note_view(np.array([3.0, 3.0]), 0.6)
+    notes: list = []
+    here = np.array([1.6, 0.5])  # within frontier_reached_m of the best place
+    out = sched.no_frontier(here, 0.0, cm, notes)
+    assert out.status is FallbackStatus.SCAN and sched.turns_left == 11
+    assert [e.kind for e in notes][-2:] == [EventKind.REVISIT, EventKind.SCAN_STARTED]
+    cm.begin_step(here)
+    out = sched.no_frontier(here, 0.0, cm, notes)  # the next best place is far: drive there
+    assert out.status is FallbackStatus.FOLLOW and out.plan is not None and out.plan.ok
+    np.testing.assert_array_equal(out.target_xy, [3.0, 3.0])
+    assert sched.revisits == 2

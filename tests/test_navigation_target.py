@@ -1,0 +1,97 @@
+"""Goal target placement on plain masks, and goal estimates from a localization."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from anyimagenav.errors import ConfigError
+from anyimagenav.geometry import look_at
+from anyimagenav.localization import LocalizationResult
+from anyimagenav.mapping import GridSpec, OccupancyMap, OccupancyMapConfig
+from anyimagenav.navigation import (
+    BlockedCells,
+    Costmap,
+    EventKind,
+    PlacementStatus,
+    TargetPlacementConfig,
+    goal_estimate,
+    heading_of,
+    place_target,
+)
+from anyimagenav.planning import SafeFMMPlanner
+
+SPEC = GridSpec(origin_xy_m=(0.0, 0.0), cell_m=0.1, shape=(20, 20))
+
+
+def wall_free() -> np.ndarray:
+    free = np.ones(SPEC.shape, bool)
+    free[:, 10:12] = False  # a wall at x in [1.0, 1.2)
+    return free
+
+
+def test_free_goal_is_kept() -> None:
+    out = place_target(np.array([0.55, 0.55]), wall_free(), np.ones(SPEC.shape, bool), SPEC)
+    assert out.status is PlacementStatus.FREE and out.snapped_m == 0.0
+    np.testing.assert_array_equal(out.target_xy, [0.55, 0.55])
+
+
+def test_goal_in_a_wall_snaps_with_a_margin() -> None:
+    explored = np.ones(SPEC.shape, bool)
+    goal = np.array([1.05, 1.05])
+    out = place_target(goal, wall_free(), explored, SPEC)
+    # Two cells of margin: the nearest kept cell is column 7 (x = 0.75), 0.3 m away
+    # (the right side keeps columns 14.. at x >= 1.45, 0.4 m away).
+    assert out.status is PlacementStatus.SNAPPED
+    np.testing.assert_allclose(out.target_xy, [0.75, 1.05])
+    assert out.snapped_m == pytest.approx(0.3)
+    no_margin = place_target(
+        goal, wall_free(), explored, SPEC, TargetPlacementConfig(margin_cells=0)
+    )
+    np.testing.assert_allclose(no_margin.target_xy, [0.95, 1.05])
+    near = place_target(
+        goal, wall_free(), explored, SPEC, TargetPlacementConfig(snap_radius_m=0.25)
+    )
+    assert near.status is PlacementStatus.NO_FREE_CELL and near.target_xy is None
+    # Unseen cells are not a place to snap to.
+    unseen = place_target(goal, wall_free(), np.zeros(SPEC.shape, bool), SPEC)
+    assert unseen.status is PlacementStatus.NO_FREE_CELL
+
+
+def test_goal_estimate_from_a_localization() -> None:
+    occ = OccupancyMap(OccupancyMapConfig(cell_m=0.1), spec=SPEC)
+    cm = Costmap(occ, BlockedCells(0.1, body_radius_m=0.18, cell_m=0.1), SafeFMMPlanner())
+    pose = look_at([0.55, 0.55, 0.88], [0.55, 1.55, 0.88])  # facing +Y
+    loc = LocalizationResult(accepted=True, reason="", goal_world_from_cam=pose)
+    notes: list = []
+    est = goal_estimate(loc, 0.4, 7, cm, notes)
+    assert est is not None and not notes
+    assert (est.s_conf, est.step, est.snapped_m) == (0.4, 7, 0.0)
+    assert est.yaw_rad == pytest.approx(math.pi / 2)
+    assert est.event(replaced=False).kind is EventKind.ESTIMATE_NEW
+    assert est.event(replaced=True).kind is EventKind.ESTIMATE_REFINED
+    assert goal_estimate(loc, 0.4, 7, cm, notes, refused=lambda xy: True) is None
+    bad = pose.copy()
+    bad[0, 3] = np.nan
+    nan_loc = LocalizationResult(accepted=True, reason="", goal_world_from_cam=bad)
+    assert goal_estimate(nan_loc, 0.4, 7, cm, notes) is None
+    assert [e.kind for e in notes] == [EventKind.ESTIMATE_REJECTED] * 2
+
+
+def test_heading_of_a_vertical_camera() -> None:
+    # Looking straight down with image right = world -Y: the heading is +X (yaw 0).
+    pose = np.eye(4)
+    pose[:3, 0] = [0.0, -1.0, 0.0]
+    pose[:3, 2] = [0.0, 0.0, -1.0]
+    pose[:3, 1] = np.cross(pose[:3, 2], pose[:3, 0])
+    assert abs(heading_of(pose)) < 1e-12
+    assert heading_of(look_at([0, 0, 1], [-1, 0, 1])) == pytest.approx(math.pi)
+
+
+def test_config_validation() -> None:
+    with pytest.raises(ConfigError, match="snap_radius_m"):
+        TargetPlacementConfig(snap_radius_m=-1.0)
+    with pytest.raises(ConfigError, match="margin_cells"):
+        TargetPlacementConfig(margin_cells=-1)
