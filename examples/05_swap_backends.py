@@ -106,7 +106,7 @@ def main() -> None:
                 geometry_options=geometry_options,
             ),
             # The gate's threshold before a goal has history is per feature backend
-            # (measured values in anyimagenav.mapping.GATE_FALLBACK_THETA).
+            # (measured per backend, see RelevanceGateConfig.for_backend).
             gate=RelevanceGateConfig.for_backend(feature),
             max_steps=args.max_steps,
         )

@@ -526,10 +526,6 @@ def test_config_validation() -> None:
         ApproachConfig(max_plan_failures=0)
     with pytest.raises(ConfigError):
         StuckConfig(window_steps=1)
-    from anyimagenav.localization import GeometryVerifierConfig
-
-    with pytest.raises(ConfigError):
-        AgentConfig(verifier=GeometryVerifierConfig(m=6))  # short window is 4
 
 
 def test_plain_local_planner_switch_for_the_ablation() -> None:

@@ -103,8 +103,8 @@ def test_every_ablation_preset_builds_a_valid_agent_config() -> None:
         "clip": lambda a: a.backends.feature == "clip",
         "tau_005": lambda a: a.verifier.tau == 0.05,
         "tau_015": lambda a: a.verifier.tau == 0.15,
-        "short_mem_2": lambda a: a.verifier.m == a.keyframes.short_m == 2,
-        "short_mem_6": lambda a: a.verifier.m == a.keyframes.short_m == 6,
+        "short_mem_2": lambda a: a.keyframes.short_m == 2,
+        "short_mem_6": lambda a: a.keyframes.short_m == 6,
         "no_refinement": lambda a: a.refiner.enabled is False,
     }
     for p in ABLATIONS:

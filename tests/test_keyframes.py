@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -112,13 +114,20 @@ def test_long_window_rotation_in_place_is_rejected() -> None:
     assert not win.well_conditioned and "distinct" in win.reason
 
 
-def test_long_window_small_spread_is_rejected() -> None:
-    mem = KeyframeMemory()
+def test_long_window_is_judged_by_the_aligners_thresholds() -> None:
+    from anyimagenav.geometry import Sim3AlignerConfig, position_conditioning
+
     pts = [(0, 0), (0.06, 0), (0, 0.06), (0.06, 0.06)]
+    # RMS distance from the centroid: sqrt(0.03^2 + 0.03^2) = 0.0424 m; s2/s1 = 1.
+    spread, ratio = position_conditioning(np.array([[x, y, 0.88] for x, y in pts]))
+    assert spread == pytest.approx(0.03 * math.sqrt(2)) and ratio == pytest.approx(1.0)
+    mem = KeyframeMemory()  # the aligner's default: min_spread_m = 0.02
+    strict = KeyframeMemory(alignment=Sim3AlignerConfig(min_spread_m=0.05))
     for t, (x, y) in enumerate(pts):
         mem.add(obs(t, x, y))
-    win = mem.long()
-    assert win.n_distinct == 4
+        strict.add(obs(t, x, y))
+    assert mem.long().n_distinct == 4 and mem.long().well_conditioned
+    win = strict.long()
     assert not win.well_conditioned and "spread" in win.reason
 
 
@@ -149,7 +158,7 @@ def test_add_rejects_non_observation() -> None:
         {"long_k": 0},
         {"long_recent": 9},
         {"distinct_position_m": 0.0},
-        {"min_aspect": 1.5},
+        {"min_distinct_positions": 0},
     ],
 )
 def test_config_validation(kwargs: dict[str, float]) -> None:

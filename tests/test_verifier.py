@@ -159,7 +159,6 @@ def test_verify_wraps_backend_failure() -> None:
         {"w_attention": -0.1},
         {"w_attention": 0.0, "w_feature": 0.0},
         {"tau": float("nan")},
-        {"m": 0},
     ],
 )
 def test_config_validation(kwargs: dict[str, float]) -> None:

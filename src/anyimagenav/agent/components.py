@@ -79,7 +79,7 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
     verifier = GeometryVerifier(geometry_backend, cfg.verifier)
     localizer = LastMeterLocalizer(geometry_backend, config=cfg.localizer)
     refiner: PoseRefiner[GoalEstimate] = PoseRefiner(cfg.refiner)
-    planner = SafeFMMPlanner(cfg.planner)
+    planner = SafeFMMPlanner(cfg.planner_config())
     # The local policy (Eq. 6, or SemExp's plain planner for the ablation); the safe
     # planner's distance field still scores the frontiers in both cases.
     local_planner: SafeFMMPlanner | FMMPlanner = (
@@ -87,12 +87,12 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
         if cfg.local_planner == "safe"
         else FMMPlanner(FMMPlannerConfig(turn_angle_deg=cfg.actions.turn_deg))
     )
-    occupancy = OccupancyMap(cfg.occupancy)
+    occupancy = OccupancyMap(cfg.occupancy_config())
     motion = MotionAdapter(cfg.actions)
     guard = GeometryGuard(cfg.cascade)
     blocked = BlockedCells(
         cfg.stuck.blocked_radius_m,
-        body_radius_m=cfg.occupancy.agent_radius_m,
+        body_radius_m=cfg.body_radius_m,
         cell_m=cfg.occupancy.cell_m,
     )
     return AgentParts(
@@ -101,7 +101,8 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
         refiner=refiner,
         planner=planner,
         local_planner=local_planner,
-        memory=KeyframeMemory(cfg.keyframes),
+        # The long window is judged by the thresholds of the aligner that will align it.
+        memory=KeyframeMemory(cfg.keyframes, alignment=localizer.aligner.config),
         occupancy=occupancy,
         explorer=Explorer(cfg),
         motion=motion,

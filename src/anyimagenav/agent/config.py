@@ -8,7 +8,8 @@ key so a config stays plain data (``"handcrafted"`` features and the
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from anyimagenav.errors import ConfigError
@@ -103,6 +104,39 @@ class AgentConfig:
     """Stuck detection and recovery."""
     max_steps: int = 500
     """Step budget: STOP is returned at this step at the latest (habitat-lab ImageNav: 500)."""
+    body_radius_m: float = 0.18
+    """Radius of the agent's body, the one setting for it: passed down to the occupancy
+    map's obstacle inflation, the safe planner's exclusion radius and the blocked-cell
+    layer (see :meth:`occupancy_config`, :meth:`planner_config`); a simulator's body
+    should use the same value. ``occupancy.agent_radius_m`` and ``planner.agent_radius_m``
+    may only repeat it."""
+
+    @classmethod
+    def from_preset(cls, name: str) -> AgentConfig:
+        """The configuration of a named run preset, e.g. ``"weightfree"``.
+
+        The names are those of ``anyimagenav eval --config`` (see
+        :data:`anyimagenav.agent.presets.PRESETS`); only the preset's agent part applies.
+
+        Raises:
+            ConfigError: Unknown preset name (the message lists the names).
+
+        Example:
+            >>> AgentConfig.from_preset("weightfree").cascade.gate_always_open
+            True
+        """
+        from anyimagenav.agent.presets import agent_overrides
+        from anyimagenav.overrides import apply_overrides
+
+        return apply_overrides(cls(), agent_overrides(name), prefix="agent")
+
+    def occupancy_config(self) -> OccupancyMapConfig:
+        """``occupancy`` with the body radius passed down."""
+        return replace(self.occupancy, agent_radius_m=self.body_radius_m)
+
+    def planner_config(self) -> SafeFMMPlannerConfig:
+        """``planner`` with the body radius passed down."""
+        return replace(self.planner, agent_radius_m=self.body_radius_m)
 
     def __post_init__(self) -> None:
         if self.max_steps < 1:
@@ -111,8 +145,18 @@ class AgentConfig:
             raise ConfigError(
                 f"AgentConfig.local_planner must be 'safe' or 'plain', got {self.local_planner!r}"
             )
-        if self.verifier.m != self.keyframes.short_m:
+        if not (math.isfinite(self.body_radius_m) and self.body_radius_m > 0):
             raise ConfigError(
-                f"AgentConfig: verifier.m ({self.verifier.m}) != keyframes.short_m "
-                f"({self.keyframes.short_m})"
+                f"AgentConfig.body_radius_m must be finite and > 0, got {self.body_radius_m}"
             )
+        # A copy of the body radius elsewhere may only repeat it (or keep its default).
+        for name, value, default in (
+            ("occupancy", self.occupancy.agent_radius_m, OccupancyMapConfig().agent_radius_m),
+            ("planner", self.planner.agent_radius_m, SafeFMMPlannerConfig().agent_radius_m),
+        ):
+            if value not in (default, self.body_radius_m):
+                raise ConfigError(
+                    f"AgentConfig.{name}.agent_radius_m = {value} differs from body_radius_m = "
+                    f"{self.body_radius_m}: set AgentConfig.body_radius_m (one setting for the body)"
+                )
+        self.planner_config()  # the planner's own checks (e.g. body radius < safe radius)

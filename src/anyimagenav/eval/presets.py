@@ -5,7 +5,9 @@ A run configuration is plain JSON::
     {"agent": {<AgentConfig overrides, nested or dotted>},
      "sim": {<SimConfig overrides>}}
 
-``anyimagenav eval --config NAME|FILE.json`` takes a preset name below or a JSON
+The presets themselves live in :mod:`anyimagenav.agent.presets` (so that
+``AgentConfig.from_preset`` needs no evaluation code).
+``anyimagenav eval --config NAME|FILE.json`` takes a preset name or a JSON
 file; ``anyimagenav ablate`` runs the ablation presets on the same episodes and
 prints one table (paper Table "Ablation study"). Each preset changes one thing.
 """
@@ -14,113 +16,13 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from anyimagenav.agent.presets import ABLATIONS, PRESETS, Preset
 from anyimagenav.errors import ConfigError, format_choices
 
 __all__ = ["ABLATIONS", "PRESETS", "Preset", "resolve_config"]
-
-
-@dataclass(frozen=True, slots=True)
-class Preset:
-    """A named configuration change."""
-
-    name: str
-    """Short key, used on the command line and as the run directory name."""
-    title: str
-    """The paper's row title."""
-    config: dict[str, Any] = field(default_factory=dict)
-    """Overrides of the run configuration."""
-    group: str = ""
-    """Table section: "Frontier Exploration" or "Geometric Verification and Localization"."""
-
-
-_EXPLORE = "Frontier Exploration ablations"
-_GEOM = "Geometric Verification and Localization ablations"
-
-
-def _scorer(w_s: float, w_d: float, w_h: float, w_e: float) -> dict[str, Any]:
-    # Eq. 5 weights; a single-factor row keeps one term and zeroes the others.
-    return {"agent": {"scorer": {"w_s": w_s, "w_d": w_d, "w_h": w_h, "w_e": w_e}}}
-
-
-ABLATIONS: tuple[Preset, ...] = (
-    Preset("full", "Full AnyImageNav", {}, ""),
-    Preset("s_only", "score with only relevance score S", _scorer(1.0, 0.0, 0.0, 0.0), _EXPLORE),
-    Preset("d_only", "score with only geodesic distance D", _scorer(0.0, 1.0, 0.0, 0.0), _EXPLORE),
-    Preset("e_only", "score with only information gain E", _scorer(0.0, 0.0, 0.0, 1.0), _EXPLORE),
-    Preset(
-        "plain_fmm",
-        "w/o safe FMMPlanner (plain FMMPlanner)",
-        {"agent": {"local_planner": "plain"}},
-        _EXPLORE,
-    ),
-    Preset(
-        "theta_0010",
-        "relevance threshold theta = 0.0010",
-        {"agent": {"gate": {"mode": "absolute", "absolute_theta": 0.0010}}},
-        _EXPLORE,
-    ),
-    Preset(
-        "theta_0018",
-        "relevance threshold theta = 0.0018",
-        {"agent": {"gate": {"mode": "absolute", "absolute_theta": 0.0018}}},
-        _EXPLORE,
-    ),
-    Preset(
-        "clip",
-        "replace DINOv2 with CLIP visual encoder",
-        {"agent": {"backends": {"feature": "clip"}}},
-        _EXPLORE,
-    ),
-    Preset(
-        "tau_005", "confidence threshold tau = 0.05", {"agent": {"verifier": {"tau": 0.05}}}, _GEOM
-    ),
-    Preset(
-        "tau_015", "confidence threshold tau = 0.15", {"agent": {"verifier": {"tau": 0.15}}}, _GEOM
-    ),
-    Preset(
-        "short_mem_2",
-        "short memory length |H_short| = 2",
-        {"agent": {"verifier": {"m": 2}, "keyframes": {"short_m": 2}}},
-        _GEOM,
-    ),
-    Preset(
-        "short_mem_6",
-        "short memory length |H_short| = 6",
-        {"agent": {"verifier": {"m": 6}, "keyframes": {"short_m": 6}}},
-        _GEOM,
-    ),
-    Preset(
-        "no_refinement",
-        "w/o Confidence-Monitored Refinement",
-        {"agent": {"refiner": {"enabled": False}}},
-        _GEOM,
-    ),
-)
-"""The paper's ablation rows, in its table order (``full`` first)."""
-
-PRESETS: dict[str, Preset] = {
-    "default": Preset("default", "the paper's defaults", {}),
-    "continuous": Preset(
-        "continuous",
-        "continuous actions (MoveBy) for the finest last meter",
-        {"agent": {"actions": {"mode": "continuous"}}},
-    ),
-    # The weight-free geometry backend costs ~20 ms a call, so verifying every second
-    # step is cheap, and the hand-crafted relevance score is a weak near/far signal for
-    # the gate (docs/results.md: 18/20 with this, 17/20 with the quantile gate).
-    "weightfree": Preset(
-        "weightfree",
-        "the settings docs/results.md measures with the weight-free backends: verify "
-        "every second step instead of waiting for the relevance gate",
-        {"agent": {"cascade": {"gate_always_open": True, "verify_cooldown_steps": 1}}},
-    ),
-    **{p.name: p for p in ABLATIONS},
-}
-"""Every name ``--config`` accepts."""
 
 
 def _copy(data: dict[str, Any]) -> dict[str, Any]:

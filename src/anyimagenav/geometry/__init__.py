@@ -23,7 +23,14 @@ from anyimagenav.geometry.frames import (
     quat_wxyz_from_matrix,
     quat_xyzw_from_matrix,
 )
-from anyimagenav.geometry.sim3 import Sim3, Sim3Aligner, Sim3AlignerConfig, Sim3Alignment, umeyama
+from anyimagenav.geometry.sim3 import (
+    Sim3,
+    Sim3Aligner,
+    Sim3AlignerConfig,
+    Sim3Alignment,
+    position_conditioning,
+    umeyama,
+)
 from anyimagenav.geometry.transforms import (
     camera_yaw_pitch,
     compose,
@@ -59,6 +66,7 @@ __all__ = [
     "ours_pose_to_habitat",
     "ours_to_habitat_points",
     "pixel_rays",
+    "position_conditioning",
     "project_points",
     "quat_wxyz_from_matrix",
     "quat_xyzw_from_matrix",

@@ -27,7 +27,14 @@ from numpy.typing import ArrayLike, NDArray
 from anyimagenav._validate import ROTATION_ATOL, as_array, as_pose, as_poses, as_rotation
 from anyimagenav.errors import ConfigError, ConventionError, DegenerateInputError, ShapeError
 
-__all__ = ["Sim3", "Sim3Aligner", "Sim3AlignerConfig", "Sim3Alignment", "umeyama"]
+__all__ = [
+    "Sim3",
+    "Sim3Aligner",
+    "Sim3AlignerConfig",
+    "Sim3Alignment",
+    "position_conditioning",
+    "umeyama",
+]
 
 # Below this ratio of singular values the centred points are collinear to
 # floating-point precision: the rotation about their line is not determined.
@@ -253,6 +260,23 @@ def _spread_and_conditioning(
     spread = float(math.sqrt(float(np.einsum("ij,ij->", centred, centred)) / max(pts.shape[0], 1)))
     ratio = float(sv[1] / sv[0]) if sv.shape[0] > 1 and sv[0] > 0 else 0.0
     return spread, ratio, sv
+
+
+def position_conditioning(positions: ArrayLike) -> tuple[float, float]:
+    """How well (N, 3) positions fix a Sim(3) alignment, as :class:`Sim3Aligner` judges it.
+
+    Returns:
+        ``(spread_m, ratio)``: the RMS distance of the positions from their centroid
+        (compared with ``Sim3AlignerConfig.min_spread_m``), and ``s2 / s1`` of the
+        centred singular values (compared with ``Sim3AlignerConfig.collinear_ratio``;
+        0 for collinear or fewer than two distinct positions).
+
+    Raises:
+        ShapeError: ``positions`` is not (N, 3).
+    """
+    pts = as_array("positions", positions, (None, 3))
+    spread, ratio, _ = _spread_and_conditioning(pts)
+    return spread, ratio
 
 
 def _is_coincident(pts: NDArray[np.float64], spread: float) -> bool:

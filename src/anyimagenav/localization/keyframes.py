@@ -5,8 +5,10 @@ of the ``m`` most recent frames with the temporally central frame first as the
 reference; localization (Sec. "Last-Meter Localization") uses a long window whose
 recorded positions span enough space for a well-conditioned Sim(3) alignment.
 "Three different positions" alone is not enough (a robot driving straight gives
-three distinct but collinear positions), so the long window is judged by the
-singular values of its centred camera positions and is chosen to spread them.
+three distinct but collinear positions), so the long window is chosen to
+spread its camera positions and is judged by the same conditioning thresholds
+as the :class:`~anyimagenav.geometry.Sim3Aligner` that will align it
+(``Sim3AlignerConfig.min_spread_m`` and ``collinear_ratio``: one definition).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav.geometry.sim3 import Sim3AlignerConfig, position_conditioning
 from anyimagenav.types import Observation
 
 __all__ = [
@@ -32,7 +35,11 @@ __all__ = [
 
 @dataclass(frozen=True, slots=True)
 class KeyframeMemoryConfig:
-    """Sizes and conditioning thresholds of :class:`KeyframeMemory`."""
+    """Sizes of :class:`KeyframeMemory` and the paper's distinct-position rule.
+
+    The spread and collinearity thresholds of the long window are the aligner's
+    (:class:`~anyimagenav.geometry.Sim3AlignerConfig`), given to :class:`KeyframeMemory`.
+    """
 
     capacity: int = 64
     """Ring size: the most recent frames kept (older ones are dropped)."""
@@ -47,12 +54,6 @@ class KeyframeMemoryConfig:
     """Two recorded camera centres closer than this count as the same position."""
     min_distinct_positions: int = 3
     """The paper's rule: at least this many distinct positions."""
-    min_spread_m: float = 0.10
-    """Largest RMS extent (first singular value / sqrt(N) of the centred positions)
-    below which the scale of a Sim(3) fit is ill-determined."""
-    min_aspect: float = 0.10
-    """Second over first singular value below which the positions are called collinear
-    (rotation about the line of travel is then not fixed by positions alone)."""
 
     def __post_init__(self) -> None:
         if self.capacity < 1:
@@ -76,10 +77,6 @@ class KeyframeMemoryConfig:
             raise ConfigError("KeyframeMemoryConfig.distinct_position_m must be > 0")
         if self.min_distinct_positions < 1:
             raise ConfigError("KeyframeMemoryConfig.min_distinct_positions must be >= 1")
-        if not self.min_spread_m >= 0:
-            raise ConfigError("KeyframeMemoryConfig.min_spread_m must be >= 0")
-        if not 0 <= self.min_aspect <= 1:
-            raise ConfigError("KeyframeMemoryConfig.min_aspect must be in [0, 1]")
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -113,7 +110,7 @@ class LongWindow(KeyframeWindow):
     n_distinct: int = 0
     """Distinct positions (clusters of radius ``distinct_position_m``)."""
     well_conditioned: bool = False
-    """Whether the spread passes every threshold of the config."""
+    """Whether the positions pass the distinct-position rule and the aligner's thresholds."""
     reason: str = ""
     """Why not, when ``well_conditioned`` is False ("" otherwise)."""
 
@@ -157,8 +154,15 @@ class KeyframeMemory:
         config: Sizes and thresholds; defaults follow the paper where it gives them.
     """
 
-    def __init__(self, config: KeyframeMemoryConfig | None = None) -> None:
+    def __init__(
+        self,
+        config: KeyframeMemoryConfig | None = None,
+        *,
+        alignment: Sim3AlignerConfig | None = None,
+    ) -> None:
         self.config = config or KeyframeMemoryConfig()
+        self.alignment = alignment if alignment is not None else Sim3AlignerConfig()
+        """The aligner settings the long window is judged by (pass the localizer's)."""
         self._frames: deque[Observation] = deque(maxlen=self.config.capacity)
 
     def reset(self) -> None:
@@ -266,10 +270,18 @@ class KeyframeMemory:
         reason = ""
         if n_distinct < cfg.min_distinct_positions:
             reason = f"{n_distinct} distinct positions < {cfg.min_distinct_positions}"
-        elif sv[0] < cfg.min_spread_m:
-            reason = f"spread {sv[0]:.3f} m < min_spread_m {cfg.min_spread_m}"
-        elif sv[1] < cfg.min_aspect * sv[0]:
-            reason = f"positions nearly collinear (s2/s1 = {sv[1] / sv[0]:.3f} < {cfg.min_aspect})"
+        else:
+            spread_m, ratio = position_conditioning(pts)
+            al = self.alignment
+            if spread_m < al.min_spread_m:
+                reason = (
+                    f"spread {spread_m:.3f} m < Sim3AlignerConfig.min_spread_m {al.min_spread_m}"
+                )
+            elif ratio < al.collinear_ratio:
+                reason = (
+                    f"positions nearly collinear (s2/s1 = {ratio:.3f} < "
+                    f"Sim3AlignerConfig.collinear_ratio {al.collinear_ratio})"
+                )
         return LongWindow(
             frames=frames,
             steps=tuple(f.step for f in frames),

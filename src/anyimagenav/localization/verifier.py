@@ -46,8 +46,6 @@ class GeometryVerifierConfig:
     """w_f in Eq. 8, weight of the normalised feature-similarity score."""
     tau: float = 0.1
     """Accept when S_conf > tau (the ablation brackets it with 0.05 and 0.15)."""
-    m: int = 4
-    """Short-window size the verifier expects (frames before the goal)."""
 
     def __post_init__(self) -> None:
         for name in ("w_attention", "w_feature"):
@@ -58,8 +56,6 @@ class GeometryVerifierConfig:
             raise ConfigError("GeometryVerifierConfig: w_attention + w_feature must be > 0")
         if not math.isfinite(self.tau):
             raise ConfigError("GeometryVerifierConfig.tau must be finite")
-        if self.m < 1:
-            raise ConfigError(f"GeometryVerifierConfig.m must be >= 1, got {self.m}")
 
 
 def minmax_normalise(scores: ArrayLike) -> NDArray[np.float64]:
@@ -201,8 +197,8 @@ class GeometryVerifier:
 
         Args:
             short_window: Frames in backend order, reference first (e.g.
-                ``KeyframeMemory.short().frames``); a window shorter than
-                ``config.m`` is used as it is.
+                ``KeyframeMemory.short().frames``; its size ``m`` is
+                ``KeyframeMemoryConfig.short_m``); used as it is.
             goal_view: The goal image (usually rgb only, maybe intrinsics).
 
         Returns:

@@ -16,7 +16,6 @@ from anyimagenav.mapping.frontiers import (
 from anyimagenav.mapping.grid import GridSpec, embed
 from anyimagenav.mapping.occupancy import OccupancyMap, OccupancyMapConfig
 from anyimagenav.mapping.relevance import (
-    GATE_FALLBACK_THETA,
     ProjectedCone,
     RelevanceGate,
     RelevanceGateConfig,
@@ -40,7 +39,6 @@ from anyimagenav.mapping.similarity import (
 )
 
 __all__ = [
-    "GATE_FALLBACK_THETA",
     "Frontier",
     "FrontierConfig",
     "GridSpec",

@@ -53,7 +53,6 @@ from anyimagenav.mapping.similarity import (
 from anyimagenav.types import CameraIntrinsics, Observation
 
 __all__ = [
-    "GATE_FALLBACK_THETA",
     "GateScore",
     "ProjectedCone",
     "RelevanceGate",
@@ -599,7 +598,7 @@ def _check_relevance(relevance: object) -> NDArray[np.float64]:
 
 
 # ---------------------------------------------------------------------- the gate
-GATE_FALLBACK_THETA: dict[str, float] = {
+_MEASURED_FALLBACK_THETA: dict[str, float] = {
     # The 95th percentile of the mutual-NN fraction over views > 4 m from the goal,
     # measured on the built-in procedural apartments (4 scenes, 24 goals, 216 far
     # and 144 near views, 256 x 256): a 5 % false-gate rate before the per-goal
@@ -607,7 +606,8 @@ GATE_FALLBACK_THETA: dict[str, float] = {
     "handcrafted": 0.22,
     "efficientnet-lite0": 0.27,
 }
-"""Per-backend ``fallback_theta`` for the mutual-NN gate score (see :class:`RelevanceGateConfig`)."""
+# Per-backend ``fallback_theta`` for the mutual-NN gate score, read only by
+# RelevanceGateConfig.for_backend (the one public door to these measurements).
 
 
 @dataclass(frozen=True, slots=True)
@@ -629,11 +629,14 @@ class RelevanceGateConfig:
 
     @classmethod
     def for_backend(cls, name: str, **changes: object) -> RelevanceGateConfig:
-        """The quantile gate with ``fallback_theta`` from :data:`GATE_FALLBACK_THETA`.
+        """The quantile gate with the ``fallback_theta`` measured for feature backend ``name``.
 
-        Unknown names keep the generic default (0.25). ``changes`` override fields.
+        Measured on the built-in procedural apartments (the 95th percentile of the
+        mutual-NN fraction over views > 4 m from the goal): hand-crafted 0.22,
+        EfficientNet-Lite0 0.27. Unknown names keep the generic default (0.25).
+        ``changes`` override fields.
         """
-        theta = GATE_FALLBACK_THETA.get(name, 0.25)
+        theta = _MEASURED_FALLBACK_THETA.get(name, cls().fallback_theta)
         return dataclasses.replace(cls(fallback_theta=theta), **changes)  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:

@@ -1,0 +1,73 @@
+"""One source of truth per setting: presets from Python, the body radius, the short window."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from anyimagenav.agent import AgentConfig, AnyImageNavAgent
+from anyimagenav.errors import ConfigError
+from anyimagenav.localization import GeometryVerifierConfig
+from anyimagenav.mapping import OccupancyMapConfig
+from anyimagenav.planning import SafeFMMPlannerConfig
+
+
+def test_presets_from_python() -> None:
+    cfg = AgentConfig.from_preset("weightfree")
+    assert cfg.cascade.gate_always_open and cfg.cascade.verify_cooldown_steps == 1
+    assert cfg.verifier == AgentConfig().verifier  # nothing else changes
+    assert AgentConfig.from_preset("default") == AgentConfig()
+    assert AgentConfig.from_preset("continuous").actions.mode == "continuous"
+    assert AgentConfig.from_preset("short_mem_6").keyframes.short_m == 6
+    assert AgentConfig.from_preset("tau_015").verifier.tau == 0.15
+    with pytest.raises(ConfigError, match="weightfree"):  # the message lists the names
+        AgentConfig.from_preset("weighfree")
+
+
+def test_eval_reads_the_same_preset_table() -> None:
+    from anyimagenav.agent import presets as agent_presets
+    from anyimagenav.eval import presets as eval_presets
+    from anyimagenav.eval.agent_runner import build_configs
+
+    assert eval_presets.PRESETS is agent_presets.PRESETS
+    assert eval_presets.ABLATIONS is agent_presets.ABLATIONS
+    agent_cfg, _, _ = build_configs(eval_presets.resolve_config("weightfree"))
+    assert agent_cfg.cascade == AgentConfig.from_preset("weightfree").cascade
+
+
+def test_body_radius_is_one_setting_passed_down() -> None:
+    cfg = AgentConfig(body_radius_m=0.25)
+    assert cfg.occupancy_config().agent_radius_m == 0.25
+    assert cfg.planner_config().agent_radius_m == 0.25
+    agent = AnyImageNavAgent(cfg)
+    assert agent.occupancy.config.agent_radius_m == 0.25
+    assert agent.planner.config.agent_radius_m == 0.25
+    assert agent.costmap.blocked.body_radius_m == 0.25
+    # A copy may repeat it; a different copy is an error naming the one setting.
+    AgentConfig(body_radius_m=0.25, occupancy=OccupancyMapConfig(agent_radius_m=0.25))
+    with pytest.raises(ConfigError, match="body_radius_m"):
+        AgentConfig(occupancy=OccupancyMapConfig(agent_radius_m=0.3))
+    with pytest.raises(ConfigError, match="body_radius_m"):
+        AgentConfig(planner=SafeFMMPlannerConfig(agent_radius_m=0.2))
+    with pytest.raises(ConfigError):  # the safe planner needs body < safe radius (0.5 m)
+        AgentConfig(body_radius_m=0.6)
+    with pytest.raises(ConfigError, match="body_radius_m"):
+        AgentConfig(body_radius_m=0.0)
+    # Changing the body twice is fine (the copies are never written back).
+    twice = dataclasses.replace(dataclasses.replace(cfg, body_radius_m=0.2), body_radius_m=0.3)
+    assert twice.planner_config().agent_radius_m == 0.3
+
+
+def test_short_window_size_is_one_setting() -> None:
+    # The verifier uses the window it is given; its size lives in KeyframeMemoryConfig only.
+    assert "m" not in {f.name for f in dataclasses.fields(GeometryVerifierConfig)}
+    from anyimagenav.localization import KeyframeMemoryConfig
+
+    agent = AnyImageNavAgent(AgentConfig(keyframes=KeyframeMemoryConfig(short_m=2)))
+    assert agent.memory.config.short_m == 2
+
+
+def test_long_window_judged_by_the_localizers_aligner() -> None:
+    agent = AnyImageNavAgent(AgentConfig())
+    assert agent.memory.alignment is agent.localizer.aligner.config
