@@ -2,10 +2,12 @@
 
 The reference ``AnyImageNavAgent`` is only one composition. This script builds a smaller
 one, ``MyAgent``, from the same public parts: the occupancy map, the relevance map and its
-gate, keyframe memory, the geometry verifier, the last-meter localizer, the pose refiner
-and the safe FMM planner. It explores with a rule you can swap: ``nearest`` (classic
-frontier exploration: the geodesically nearest frontier) or ``paper`` (the gated Eq. 5
-score of ``FrontierScorer``). Write your own as a function ``(frontiers, xy, yaw) ->
+gate, keyframe memory, and the navigation components (``anyimagenav.navigation``): the
+cascade controller (verification Eq. 7-8, localization Eq. 9, refinement Eq. 10), goal
+target placement, the approach controller (on the safe FMM planner, Eq. 6) and the
+motion adapter. Only the exploration rule is its own, and you can swap it: ``nearest``
+(classic frontier exploration: the geodesically nearest frontier) or ``paper`` (the gated
+Eq. 5 score of ``FrontierScorer``). Write your own as a function ``(frontiers, xy, yaw) ->
 Frontier | None``. The script runs each rule on the same episodes of a built-in scene with
 a plain simulator loop, scores them with ``anyimagenav.eval.metrics`` and prints a table.
 
@@ -24,17 +26,16 @@ from typing import Any
 
 import numpy as np
 
-from anyimagenav.actions import DiscreteAction
+from anyimagenav.actions import AgentAction, DiscreteAction
 from anyimagenav.backends import create_feature_backend, create_geometry_backend
 from anyimagenav.backends.base import GeometryView
 from anyimagenav.eval import metrics
 from anyimagenav.exploration import FrontierScorer
-from anyimagenav.geometry import wrap_angle, yaw_of
+from anyimagenav.geometry import yaw_of
 from anyimagenav.localization import (
     GeometryVerifier,
     KeyframeMemory,
     LastMeterLocalizer,
-    LocalizationResult,
     PoseRefiner,
 )
 from anyimagenav.mapping import (
@@ -45,12 +46,24 @@ from anyimagenav.mapping import (
     extract_frontiers,
     heading_deviation_deg,
 )
+from anyimagenav.navigation import (
+    ApproachController,
+    ApproachStatus,
+    BlockedCells,
+    CascadeConfig,
+    CascadeController,
+    CascadeStatus,
+    Costmap,
+    GeometryGuard,
+    GoalEstimate,
+    MotionAdapter,
+    goal_estimate,
+)
 from anyimagenav.planning import SafeFMMPlanner
 from anyimagenav.sim import ImageNavEpisode, Simulator
 from anyimagenav.types import CameraIntrinsics, Observation
 
 FrontierRule = Callable[[Sequence[Frontier], np.ndarray, float], "Frontier | None"]
-TURN = math.radians(30.0)  # the simulator's turn step (SimConfig.turn_deg)
 
 
 def nearest_frontier(frontiers: Sequence[Frontier], xy: np.ndarray, yaw: float) -> Frontier | None:
@@ -72,97 +85,79 @@ def paper_rule() -> FrontierRule:
 
 
 class MyAgent:
-    """Explore with ``rule``; verify when the relevance gate opens; localize; drive; align; stop."""
+    """Explore with ``rule``; the cascade finds the goal; the approach controller drives there."""
 
     def __init__(
         self, rule: FrontierRule, *, features: str = "handcrafted", geometry: str = "weightfree"
     ):
-        self.rule = rule
-        self.features = create_feature_backend(features)
+        self.rule, self.features = rule, create_feature_backend(features)
         backend = create_geometry_backend(geometry)
-        self.verifier = GeometryVerifier(backend)  # Eq. 7-8 on the short window
-        self.localizer = LastMeterLocalizer(backend)  # Eq. 9 on the long window
-        self.planner = SafeFMMPlanner()  # Eq. 6
-        self.geometry_calls = 0
+        self.verifier, self.localizer = GeometryVerifier(backend), LastMeterLocalizer(backend)
+        self.motion = MotionAdapter()  # discrete actions: 0.25 m steps, 30 degree turns
+        self.approach = ApproachController(motion=self.motion)
 
     def reset(self, goal_rgb: np.ndarray, goal_intrinsics: CameraIntrinsics | None) -> None:
         self.goal = GeometryView(rgb=goal_rgb, intrinsics=goal_intrinsics)
         self.goal_features = self.features.extract(goal_rgb)
         self.occupancy, self.relevance, self.gate = OccupancyMap(), RelevanceMap(), RelevanceGate()
-        self.memory = KeyframeMemory()
-        self.refiner: PoseRefiner[LocalizationResult] = PoseRefiner()  # Eq. 10
-        self.look_around = 12  # a full turn first, as the reference agent does
-        self.geometry_calls = 0
+        self.memory, self.guard = KeyframeMemory(), GeometryGuard()
+        self.cascade: CascadeController[GoalEstimate] = CascadeController(
+            CascadeConfig(), self.verifier, self.localizer, PoseRefiner(), self.guard
+        )
+        blocked = BlockedCells(0.1, body_radius_m=0.18, cell_m=0.05)
+        self.costmap = Costmap(self.occupancy, blocked, SafeFMMPlanner())
+        self.approach.reset()
+        self.look_around, self.t = 12, -1  # a full turn first, as the reference agent does
+        self.estimate: GoalEstimate | None = None
 
-    @property
-    def estimate(self) -> LocalizationResult | None:
-        return self.refiner.estimate
-
-    def act(self, obs: Observation) -> DiscreteAction:
-        # Perception: the maps, then the relevance gate.
+    def act(self, obs: Observation) -> AgentAction:
+        self.t += 1
         self.occupancy.update(obs)
         self.memory.add(obs)
         feats = self.features.extract(obs.rgb)
         self.relevance.update(obs, current=feats, goal=self.goal_features, occupancy=self.occupancy)
-        if self.gate.update(self.relevance.last_gate_score) and len(self.memory) >= 4:
-            self._verify_and_localize()
+        gate_open = self.gate.update(self.relevance.last_gate_score)
         xy, yaw = obs.world_from_cam[:2, 3].copy(), yaw_of(obs.world_from_cam)
+        self.costmap.begin_step(xy)
+        out = self.cascade.step(
+            self.t, self.memory, self.goal, [], gate_open=gate_open,
+            scanning=False, has_estimate=self.estimate is not None,
+        )  # fmt: skip
+        if out.status is CascadeStatus.LOCALIZED:  # place the target, keep it if S_conf is best
+            assert out.localization is not None and out.s_conf is not None
+            est = goal_estimate(out.localization, out.s_conf, self.t, self.costmap, [])
+            if est is not None and self.cascade.offer(out.s_conf, est):
+                self.estimate = est
         if self.look_around > 0:
             self.look_around -= 1
-            return DiscreteAction.TURN_LEFT
+            return self.motion.turn_step()
         if self.estimate is not None:
-            return self._approach(xy, yaw, obs.collided)
-        return self._explore(xy, yaw, obs.collided)
+            e = self.estimate
+            step = self.approach.step(
+                xy, yaw, e.target_xy, e.yaw_rad, self.costmap, [], aligning=False
+            )
+            if step.status is ApproachStatus.ARRIVED:
+                return DiscreteAction.STOP  # (the reference agent also re-checks here)
+            if step.status is ApproachStatus.MOVING and step.action is not None:
+                return step.action
+            self.estimate = None  # gave up: explore on
+        return self._explore(xy, yaw)
 
-    def _verify_and_localize(self) -> None:
-        self.geometry_calls += 1
-        verdict = self.verifier.verify(self.memory.short().frames, self.goal)
-        if not (verdict.accepted and self.refiner.offer(verdict.s_conf)):
-            return
-        self.geometry_calls += 1
-        result = self.localizer.localize(self.memory.long().frames, self.goal)
-        if result.accepted:
-            self.refiner.update(verdict.s_conf, result)  # kept only if S_conf beats the best
-        else:
-            self.refiner.record_failure(verdict.s_conf)
-
-    def _approach(self, xy: np.ndarray, yaw: float, collided: bool) -> DiscreteAction:
-        est = self.estimate
-        assert est is not None and est.position_xy is not None
-        target, goal_yaw = est.position_xy, est.yaw_rad or 0.0
-        dist = float(np.hypot(*(target - xy)))
-        if dist <= 0.2:  # arrived: turn to the goal's heading, then STOP
-            err = float(wrap_angle(goal_yaw - yaw))
-            if abs(err) <= TURN / 2:
-                return DiscreteAction.STOP
-            return DiscreteAction.TURN_LEFT if err > 0 else DiscreteAction.TURN_RIGHT
-        bearing = float(wrap_angle(math.atan2(target[1] - xy[1], target[0] - xy[0]) - yaw))
-        if dist <= 1.0 and not collided:  # the last meter: drive straight at it
-            if abs(bearing) <= TURN / 2:
-                return DiscreteAction.MOVE_FORWARD
-            return DiscreteAction.TURN_LEFT if bearing > 0 else DiscreteAction.TURN_RIGHT
-        plan = self.planner.plan(self.occupancy.obstacles, self.occupancy.spec, xy, yaw, target)
-        return plan.action if plan.ok and not plan.reached else DiscreteAction.TURN_LEFT
-
-    def _explore(self, xy: np.ndarray, yaw: float, collided: bool) -> DiscreteAction:
+    def _explore(self, xy: np.ndarray, yaw: float) -> AgentAction:
         occ = self.occupancy
-        if collided:
-            return DiscreteAction.TURN_LEFT
-        distance = self.planner.distance_from(occ.obstacles, occ.spec, xy, region=occ.explored)
-        frontiers = extract_frontiers(
-            occ.explored,
-            occ.traversable,
-            occ.spec,
-            relevance=self.relevance.value,
-            distance_field=distance,
+        distance = self.costmap.planner.distance_from(
+            occ.obstacles, occ.spec, xy, region=occ.explored
         )
+        frontiers = extract_frontiers(
+            occ.explored, occ.traversable, occ.spec, relevance=self.relevance.value, distance_field=distance
+        )  # fmt: skip
         # Only frontiers we can reach and have not already reached.
         frontiers = [f for f in frontiers if math.isfinite(f.distance_m) and f.distance_m > 0.5]
         target = self.rule(frontiers, xy, yaw)
-        if target is None:
-            return DiscreteAction.TURN_LEFT
-        plan = self.planner.plan(occ.obstacles, occ.spec, xy, yaw, target.waypoint_xy)
-        return plan.action if plan.ok and not plan.reached else DiscreteAction.TURN_LEFT
+        plan = None if target is None else self.costmap.plan(xy, yaw, target.waypoint_xy, [])
+        if plan is None or not plan.ok or plan.reached:
+            return self.motion.turn_step()
+        return self.motion.follow(plan, xy, yaw)
 
 
 def run(agent: MyAgent, sim: Simulator, episode: ImageNavEpisode, max_steps: int) -> dict[str, Any]:
@@ -192,10 +187,10 @@ def run(agent: MyAgent, sim: Simulator, episode: ImageNavEpisode, max_steps: int
         "eps_pos_m": eps_pos,
         "eps_head_deg": metrics.heading_error_deg(yaw_of(pose), yaw_of(gt)),
         "steps": steps,
-        "geometry_calls": agent.geometry_calls,
+        "geometry_calls": agent.guard.calls,
         "estimate_error_m": None
-        if est is None or est.position_xy is None
-        else metrics.position_error_m(est.position_xy, gt[:2, 3]),
+        if est is None
+        else metrics.position_error_m(est.world_from_cam[:2, 3], gt[:2, 3]),
     }
 
 
