@@ -28,6 +28,7 @@ nav:
       - Keyframes and localizer: components/keyframes_and_localizer.md
       - Sim(3) aligner (Eq. 9): components/sim3_aligner.md
       - Pose refiner (Eq. 10): components/pose_refiner.md
+      - Navigation components: components/navigation.md
       - The reference agent: components/agent.md
   - Backends: backends.md
   - Simulator and real meshes: simulator.md
