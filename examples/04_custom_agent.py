@@ -52,7 +52,6 @@ from anyimagenav.navigation import (
     BlockedCells,
     CascadeConfig,
     CascadeController,
-    CascadeStatus,
     Costmap,
     GeometryGuard,
     GoalEstimate,
@@ -119,15 +118,12 @@ class MyAgent:
         gate_open = self.gate.update(self.relevance.last_gate_score)
         xy, yaw = obs.world_from_cam[:2, 3].copy(), yaw_of(obs.world_from_cam)
         self.costmap.begin_step(xy)
-        out = self.cascade.step(
-            self.t, self.memory, self.goal, [], gate_open=gate_open,
-            scanning=False, has_estimate=self.estimate is not None,
+        out = self.cascade.step(  # gate -> verify -> localize -> placed target, kept if S_conf is best
+            self.t, self.memory, self.goal, [], gate_open=gate_open, scanning=False,
+            has_estimate=self.estimate is not None,
+            place=lambda loc, s_conf: goal_estimate(loc, s_conf, self.t, self.costmap, []),
         )  # fmt: skip
-        if out.status is CascadeStatus.LOCALIZED:  # place the target, keep it if S_conf is best
-            assert out.localization is not None and out.s_conf is not None
-            est = goal_estimate(out.localization, out.s_conf, self.t, self.costmap, [])
-            if est is not None and self.cascade.offer(out.s_conf, est):
-                self.estimate = est
+        self.estimate = out.estimate or self.estimate
         if self.look_around > 0:
             self.look_around -= 1
             return self.motion.turn_step()

@@ -80,7 +80,7 @@ def check(
     cur = Observation(rgb, np.ones((64, 64), np.float32), np.eye(4), K)
     notes: list = []
     res = arrival.check(
-        np.zeros(2), np.zeros(2), cur, GeometryView(rgb=IMG, intrinsics=K), [cur], 5, notes
+        np.zeros(2), np.zeros(2), [cur], GeometryView(rgb=IMG, intrinsics=K), 5, notes
     )
     return arrival, res, notes
 

@@ -168,3 +168,23 @@ def test_guard_isolates_faults_and_timeouts(monkeypatch: pytest.MonkeyPatch) -> 
     assert guard.calls == 3 and guard.faults == 2
     guard.reset()
     assert (guard.calls, guard.faults, guard.fault_until) == (0, 0, -1)
+
+
+def test_placement_turns_a_localization_into_a_new_estimate() -> None:
+    c = controller(Verifier((True, 0.3), (True, 0.4), (True, 0.2), (True, 0.6)), Localizer())
+    placed: list[float] = []
+
+    def place(loc: LocalizationResult, s_conf: float) -> str | None:
+        placed.append(s_conf)
+        return None if s_conf == 0.4 else f"estimate@{s_conf}"
+
+    out = step(c, 0, memory(), place=place)
+    assert out.status is CascadeStatus.NEW_ESTIMATE and out.estimate == "estimate@0.3"
+    # Refused by the placement: a failure at that confidence, no estimate.
+    out = step(c, 1, memory(), place=place, has_estimate=True)
+    assert out.status is CascadeStatus.REFUSED and out.estimate is None
+    # Less confident than the kept one: the refiner declines before localizing.
+    assert step(c, 2, memory(), place=place, has_estimate=True).status is CascadeStatus.NOT_BETTER
+    out = step(c, 3, memory(), place=place, has_estimate=True)
+    assert out.status is CascadeStatus.NEW_ESTIMATE and c.refiner.estimate == "estimate@0.6"
+    assert placed == [0.3, 0.4, 0.6]

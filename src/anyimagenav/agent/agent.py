@@ -1,10 +1,8 @@
 """The reference agent: the paper's semantic-to-geometric cascade (Fig. 2), composed.
 
-Each :meth:`AnyImageNavAgent.act` perceives (occupancy map, dense features,
-relevance map Eq. 1-4 and its gate), runs the
-:class:`~anyimagenav.navigation.CascadeController` (verification Eq. 7-8,
-localization Eq. 9, refinement Eq. 10), and hands the step to the component of
-its mode::
+Each :meth:`AnyImageNavAgent.act` perceives (occupancy map, features, relevance map
+Eq. 1-4, gate), runs the :class:`~anyimagenav.navigation.CascadeController` (Eq. 7-10)
+and hands the step to the component of its mode::
 
     LOOK_AROUND    ScanScheduler.look_around          (then EXPLORE)
     EXPLORE        frontiers (Eq. 5) + ScanScheduler  (revisits, give up)
@@ -12,10 +10,8 @@ its mode::
     ALIGN_HEADING  ApproachController.align, then ArrivalCheck -> STOP
     (any moving)   StuckMonitor recoveries
 
-Each component returns a typed outcome; the agent only switches modes. Motion
-requests go through one :class:`~anyimagenav.navigation.MotionAdapter`. The
-agent never raises on a backend fault: faults are counted, noted in
-:attr:`AnyImageNavAgent.trace` (diagnostics only) and exploration goes on.
+Components return typed outcomes; the agent only switches modes. Backend faults are
+counted, noted in :attr:`AnyImageNavAgent.trace` (diagnostics only) and survived.
 """
 
 from __future__ import annotations
@@ -34,6 +30,7 @@ from anyimagenav.agent.outcomes import GoalEstimate, StopReason, as_observation,
 from anyimagenav.agent.trace import NavState, StepRecord
 from anyimagenav.backends.base import FeatureBackend, GeometryBackend, GeometryView
 from anyimagenav.errors import ConfigError
+from anyimagenav.localization.localizer import LocalizationResult
 from anyimagenav.navigation import (
     ApproachPhase,
     ApproachStatus,
@@ -49,7 +46,10 @@ from anyimagenav.types import CameraIntrinsics, Observation
 __all__ = ["AnyImageNavAgent", "GoalEstimate"]
 
 _LOG = logging.getLogger(__name__)
-_Mode = Callable[[NDArray[np.float64], float, StepRecord], AgentAction | None]
+Vec = NDArray[np.float64]
+_Mode = Callable[[Vec, float, StepRecord], AgentAction | None]
+_NO_GOAL = GeometryView(rgb=np.zeros((1, 1, 3), np.uint8))
+_PHASE_STATE = {ApproachPhase.DRIVE: NavState.APPROACH, ApproachPhase.ALIGN: NavState.ALIGN_HEADING}
 _STOP_FOR = {
     ArrivalVerdict.CONFIRMED: StopReason.ALIGNED,
     ArrivalVerdict.NOT_CHECKED: StopReason.ALIGNED,
@@ -99,9 +99,8 @@ class AnyImageNavAgent:
             NavState.APPROACH: self._approach,
             NavState.ALIGN_HEADING: self._approach,
         }  # fmt: skip
-        self.trace: list[StepRecord] = []
-        """One :class:`StepRecord` per :meth:`act` call of the current episode (diagnostics)."""
-        self._goal: GeometryView | None = None
+        self.goal = _NO_GOAL
+        """The episode's goal view (set by :meth:`reset`)."""
         self._reset_state()
 
     # ------------------------------------------------------------------ episode
@@ -117,16 +116,17 @@ class AnyImageNavAgent:
         Raises:
             ShapeError: ``goal_image`` is not an (H, W, 3) uint8 array.
         """
-        self._goal = GeometryView(rgb=np.ascontiguousarray(goal_image), intrinsics=goal_intrinsics)
-        for part in (self.memory, self.occupancy, self.refiner, self.explorer, self.guard):
-            part.reset()
-        self.trace = []
+        self.goal = GeometryView(rgb=np.ascontiguousarray(goal_image), intrinsics=goal_intrinsics)
         self._reset_state()
 
     def _reset_state(self) -> None:
-        for part in (self.cascade, self.costmap, self.approach, self.arrival, self.stuck):
+        for part in (self.memory, self.occupancy, self.refiner, self.explorer, self.guard):
             part.reset()
+        for step in (self.cascade, self.costmap, self.approach, self.arrival, self.stuck):
+            step.reset()
         self.scans.reset()
+        self.trace: list[StepRecord] = []
+        """One :class:`StepRecord` per :meth:`act` call of the current episode (diagnostics)."""
         self.state = NavState.LOOK_AROUND if self.config.explore.look_around else NavState.EXPLORE
         """The current mode."""
         self.stop_reason: StopReason | None = None
@@ -174,23 +174,22 @@ class AnyImageNavAgent:
             ConfigError: :meth:`reset` was not called.
             ShapeError: A malformed observation.
         """
-        if self._goal is None:
+        if self.goal is _NO_GOAL:
             raise ConfigError("AnyImageNavAgent.act: call reset(goal_image) first")
         obs = as_observation(observation, self._t + 1)
         self._t += 1
         xy, yaw = obs.world_from_cam[:2, 3].copy(), heading_of(obs.world_from_cam)
         rec = StepRecord(step=self._t, state=self.state, agent_xy=(float(xy[0]), float(xy[1])))
         rec.agent_yaw_rad = yaw
-        if self.state is NavState.STOP:
-            rec.states.append(NavState.STOP)
-            rec.action = "STOP"
+        if self.state is NavState.STOP:  # stays stopped
+            rec.close(DiscreteAction.STOP, None, 0, None, NavState.STOP)
             self.trace.append(rec)
             return DiscreteAction.STOP
         calls_before = self.guard.calls
         self._perceive(obs, rec)
         moved = self.stuck.observe(xy, self.motion.forward_command(self._last_action), collided=obs.collided)  # fmt: skip
         self.costmap.begin_step(xy, yaw, moved, rec.events)
-        action = self._decide(obs, xy, yaw, rec)
+        action = self._decide(xy, yaw, rec)
         if action is DiscreteAction.STOP:
             self.state = NavState.STOP
         rec.close(action, self._estimate, self.guard.calls - calls_before, self.costmap.last_plan_status, self.state)  # fmt: skip
@@ -202,10 +201,9 @@ class AnyImageNavAgent:
     def _perceive(self, obs: Observation, rec: StepRecord) -> None:
         self.memory.add(obs)
         self.occupancy.update(obs)
-        assert self._goal is not None
         try:
             rec.s_rel, rec.gate_score, gate_open = self.explorer.perceive(
-                obs, self.feature_backend, self._goal.rgb, self.occupancy
+                obs, self.feature_backend, self.goal.rgb, self.occupancy
             )
         except Exception as exc:  # a feature backend fault must not end the episode
             self._feature_faults += 1
@@ -215,9 +213,7 @@ class AnyImageNavAgent:
         rec.gate_open = gate_open or self.config.cascade.gate_always_open
 
     # ------------------------------------------------------------------ the mode table
-    def _decide(
-        self, obs: Observation, xy: NDArray[np.float64], yaw: float, rec: StepRecord
-    ) -> AgentAction:
+    def _decide(self, xy: Vec, yaw: float, rec: StepRecord) -> AgentAction:
         if self._t >= self.config.max_steps - 1:
             rec.events.append(Event(EventKind.STEP_BUDGET, "step budget reached"))
             rec.states.append(self.state)
@@ -237,15 +233,13 @@ class AnyImageNavAgent:
         self.state = NavState.EXPLORE
         return self._explore(xy, yaw, rec)
 
-    def _look_around(
-        self, xy: NDArray[np.float64], yaw: float, rec: StepRecord
-    ) -> AgentAction | None:
+    def _look_around(self, xy: Vec, yaw: float, rec: StepRecord) -> AgentAction | None:
         if self.scans.look_around(xy):
             rec.states.append(NavState.LOOK_AROUND)
             return self.motion.turn_step()
         return None
 
-    def _explore(self, xy: NDArray[np.float64], yaw: float, rec: StepRecord) -> AgentAction:
+    def _explore(self, xy: Vec, yaw: float, rec: StepRecord) -> AgentAction:
         plan, frontier = self.explorer.pursue(self.costmap, xy, yaw, self._t, rec.events)
         if frontier is not None:
             rec.frontier_xy = (float(frontier[0]), float(frontier[1]))
@@ -264,7 +258,7 @@ class AnyImageNavAgent:
             return self._stop(StopReason.STUCK if self.was_stuck else StopReason.NOTHING_TO_EXPLORE)
         return self.motion.turn_step()
 
-    def _approach(self, xy: NDArray[np.float64], yaw: float, rec: StepRecord) -> AgentAction | None:
+    def _approach(self, xy: Vec, yaw: float, rec: StepRecord) -> AgentAction | None:
         est = self._estimate
         if est is None:
             return None
@@ -273,9 +267,7 @@ class AnyImageNavAgent:
             xy, yaw, est.target_xy, est.yaw_rad, self.costmap, rec.events, aligning=aligning
         )
         if out.phase is not None:
-            rec.states.append(
-                NavState.APPROACH if out.phase is ApproachPhase.DRIVE else NavState.ALIGN_HEADING
-            )
+            rec.states.append(_PHASE_STATE[out.phase])
         if out.phase is ApproachPhase.ALIGN:
             self.state = NavState.ALIGN_HEADING
         if out.status is ApproachStatus.MOVING:
@@ -283,11 +275,7 @@ class AnyImageNavAgent:
         if out.status is ApproachStatus.GIVE_UP:
             self._drop_estimate(rec, out.reason)
             return None
-        goal, window = self._goal, self.memory.short().frames
-        assert goal is not None
-        check = self.arrival.check(
-            est.target_xy, xy, self.memory.frames[-1], goal, window, self._t, rec.events
-        )
+        check = self.arrival.check(est.target_xy, xy, self.memory, self.goal, self._t, rec.events)
         rec.note_verification(check.verify_called, check.verification)
         if check.verdict is ArrivalVerdict.REJECTED:
             self._drop_estimate(rec, check.reason)
@@ -295,10 +283,13 @@ class AnyImageNavAgent:
         return self._stop(_STOP_FOR[check.verdict])
 
     # ------------------------------------------------------------------ the cascade
-    def _run_cascade(self, xy: NDArray[np.float64], rec: StepRecord) -> None:
-        assert self._goal is not None
+    def _run_cascade(self, xy: Vec, rec: StepRecord) -> None:
+        def place(loc: LocalizationResult, s_conf: float) -> GoalEstimate | None:
+            refused = self.arrival.was_rejected_near
+            return goal_estimate(loc, s_conf, self._t, self.costmap, rec.events, self.config.target, refused=refused)  # fmt: skip
+
         out = self.cascade.step(
-            self._t, self.memory, self._goal, rec.events, gate_open=rec.gate_open,
+            self._t, self.memory, self.goal, rec.events, gate_open=rec.gate_open, place=place,
             scanning=self.state is NavState.LOOK_AROUND, has_estimate=self._estimate is not None,
         )  # fmt: skip
         rec.note_verification(out.verify_called, out.verification)
@@ -307,23 +298,11 @@ class AnyImageNavAgent:
         if rejected and self.state is NavState.EXPLORE:
             if self.scans.start_scan(xy, "the gate opened here", rec.events):
                 self._enter_scan()
-        if out.status is not CascadeStatus.LOCALIZED:
-            return
-        assert out.localization is not None and out.verification is not None
-        s_conf = out.verification.s_conf
-        est = goal_estimate(
-            out.localization, s_conf, self._t, self.costmap, rec.events, self.config.target,
-            refused=self.arrival.was_rejected_near,
-        )  # fmt: skip
-        if est is None:
-            self.cascade.record_failure(s_conf, self._t)
-            return
-        if self.cascade.offer(s_conf, est):
-            replaced = self._estimate is not None
-            self._estimate = est
+        if out.estimate is not None:  # a new estimate to pursue (kept by the refiner, Eq. 10)
+            replaced, self._estimate = self._estimate is not None, out.estimate
             restart = self.state not in (NavState.APPROACH, NavState.ALIGN_HEADING) or replaced
             self.approach.new_estimate(replaced=replaced, restart_alignment=restart)
-            rec.events.append(est.event(replaced=replaced))
+            rec.events.append(out.estimate.event(replaced=replaced))
             if restart:
                 self.state = NavState.APPROACH
             self.stuck.cancel()

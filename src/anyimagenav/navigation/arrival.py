@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.backends.base import GeometryView
+from anyimagenav.localization.keyframes import KeyframeMemory
 from anyimagenav.localization.localizer import LastMeterLocalizer
 from anyimagenav.localization.verifier import GeometryVerifier, VerificationResult
 from anyimagenav.navigation.approach import ApproachConfig
@@ -146,9 +147,8 @@ class ArrivalCheck:
         self,
         target_xy: NDArray[np.float64],
         agent_xy: NDArray[np.float64],
-        current: Observation,
+        memory: KeyframeMemory | Sequence[Observation],
         goal: GeometryView,
-        short_window: Sequence[Observation],
         step: int,
         notes: list[Event],
     ) -> ArrivalResult:
@@ -157,9 +157,10 @@ class ArrivalCheck:
         Args:
             target_xy: (2,) the estimate's target (remembered when rejected).
             agent_xy: (2,) where the agent stands.
-            current: The newest frame.
+            memory: The keyframes (the newest frame is the current view; the short
+                window is re-verified), or the short window itself (reference first,
+                newest frame last).
             goal: The goal view.
-            short_window: The short window, reference first.
             step: The step index.
             notes: Diagnostic events are appended here.
         """
@@ -167,6 +168,10 @@ class ArrivalCheck:
         if not ap.confirm_on_arrival or self.checks >= ap.max_confirmations or self.guard.exhausted:
             return ArrivalResult(ArrivalVerdict.NOT_CHECKED)
         self.checks += 1
+        if isinstance(memory, KeyframeMemory):
+            current, frames = memory.frames[-1], memory.short().frames
+        else:
+            current, frames = memory[-1], tuple(memory)
         ncc = (
             photometric_match(current.rgb, current.intrinsics, goal.rgb, goal.intrinsics)
             if self.photometric
@@ -185,7 +190,6 @@ class ArrivalCheck:
                     f"arrival view matches the goal photo (NCC {ncc:.2f})",
                 )
             )
-        frames = tuple(short_window)
         ver = self.guard.call("confirm", lambda: self.verifier.verify(frames, goal), step, notes)
         if ver is None:
             return ArrivalResult(ArrivalVerdict.UNCONFIRMED, ncc=ncc, verify_called=True)

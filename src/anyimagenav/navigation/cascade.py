@@ -152,11 +152,17 @@ class CascadeStatus(enum.Enum):
     LOCALIZATION_FAILED = "localization_failed"
     """The localizer rejected, or its call faulted."""
     LOCALIZED = "localized"
-    """A goal pose: place its target and :meth:`CascadeController.offer` it."""
+    """A goal pose (no ``place`` given): place its target and :meth:`CascadeController.offer` it."""
+    REFUSED = "refused"
+    """A goal pose that ``place`` refused (e.g. inside an obstacle); counted as a failure."""
+    NOT_KEPT = "not_kept"
+    """A placed estimate the refiner did not keep (not more confident than the best)."""
+    NEW_ESTIMATE = "new_estimate"
+    """A placed estimate to pursue (``estimate``), kept by the refiner (Eq. 10)."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
-class CascadeOutcome:
+class CascadeOutcome(Generic[E]):
     """The result of one cascade step."""
 
     status: CascadeStatus
@@ -169,6 +175,8 @@ class CascadeOutcome:
     """Whether the verifier was called (faulted or not)."""
     localize_called: bool = False
     """Whether the localizer was called (faulted or not)."""
+    estimate: E | None = None
+    """The placed estimate to pursue, for ``NEW_ESTIMATE``."""
 
     @property
     def s_conf(self) -> float | None:
@@ -241,7 +249,8 @@ class CascadeController(Generic[E]):
         gate_open: bool,
         scanning: bool,
         has_estimate: bool,
-    ) -> CascadeOutcome:
+        place: Callable[[LocalizationResult, float], E | None] | None = None,
+    ) -> CascadeOutcome[E]:
         """One cascade step.
 
         Args:
@@ -252,9 +261,12 @@ class CascadeController(Generic[E]):
             gate_open: Whether the relevance gate opened this step.
             scanning: Whether a scan (look-around) is running: verify on the scan clock.
             has_estimate: Whether an estimate is pursued: refine on the refinement clock.
+            place: Turns an accepted localization and its S_conf into the caller's
+                estimate (None: refused); with it, a localization ends as
+                ``NEW_ESTIMATE``, ``REFUSED`` or ``NOT_KEPT`` instead of ``LOCALIZED``.
         """
         cfg = self.config
-        idle = CascadeOutcome(CascadeStatus.IDLE)
+        idle: CascadeOutcome[E] = CascadeOutcome(CascadeStatus.IDLE)
         if self.guard.cooling_down(step) or len(memory) < memory.config.short_m:
             return idle
         if not has_estimate:
@@ -340,6 +352,16 @@ class CascadeController(Generic[E]):
                 verify_called=True,
                 localize_called=True,
             )
+        status, estimate = CascadeStatus.LOCALIZED, None
+        if place is not None:
+            estimate = place(loc, ver.s_conf)
+            if estimate is None:
+                self.record_failure(ver.s_conf, step)
+                status = CascadeStatus.REFUSED
+            elif not self.offer(ver.s_conf, estimate):
+                status, estimate = CascadeStatus.NOT_KEPT, None
+            else:
+                status = CascadeStatus.NEW_ESTIMATE
         return CascadeOutcome(
-            CascadeStatus.LOCALIZED, ver, loc, verify_called=True, localize_called=True
+            status, ver, loc, verify_called=True, localize_called=True, estimate=estimate
         )
