@@ -71,3 +71,32 @@ def test_short_window_size_is_one_setting() -> None:
 def test_long_window_judged_by_the_localizers_aligner() -> None:
     agent = AnyImageNavAgent(AgentConfig())
     assert agent.memory.alignment is agent.localizer.aligner.config
+
+
+def test_safe_planner_turns_like_the_action_space() -> None:
+    """With 10 degree turns the safe planner must plan 10 degree turns, not its 30 degree default."""
+    import math
+
+    import numpy as np
+
+    from anyimagenav.actions import DiscreteAction
+    from anyimagenav.agent import ActionConfig
+    from anyimagenav.mapping import GridSpec
+
+    agent = AnyImageNavAgent(AgentConfig(actions=ActionConfig(turn_deg=10.0)))
+    assert agent.planner.config.turn_angle_deg == 10.0
+    assert AgentConfig(actions=ActionConfig(turn_deg=10.0)).planner_config().turn_angle_deg == 10.0
+    # A target 12 degrees to the left, 2 m away on an empty grid: within half a 30 degree
+    # turn (drive on) but beyond half a 10 degree turn (turn first).
+    spec = GridSpec(origin_xy_m=(-3.0, -3.0), cell_m=0.05, shape=(120, 120))
+    target = 2.0 * np.array([math.cos(math.radians(12.0)), math.sin(math.radians(12.0))])
+    res = agent.planner.plan(np.zeros(spec.shape, bool), spec, np.zeros(2), 0.0, target)
+    assert res.ok and res.action is DiscreteAction.TURN_LEFT
+    default = AnyImageNavAgent(AgentConfig())
+    res30 = default.planner.plan(np.zeros(spec.shape, bool), spec, np.zeros(2), 0.0, target)
+    assert res30.ok and res30.action is DiscreteAction.MOVE_FORWARD
+    # A different copy of the turn angle is an error naming the one setting.
+    with pytest.raises(ConfigError, match="turn_deg"):
+        AgentConfig(
+            actions=ActionConfig(turn_deg=10.0), planner=SafeFMMPlannerConfig(turn_angle_deg=20.0)
+        )

@@ -82,7 +82,9 @@ class AgentConfig:
     planner: SafeFMMPlannerConfig = field(
         default_factory=lambda: SafeFMMPlannerConfig(window_margin_m=2.0)
     )
-    """Eq. 6 local planner (a 2 m planning window margin keeps each step cheap)."""
+    """Eq. 6 local planner (a 2 m planning window margin keeps each step cheap). Its
+    ``agent_radius_m`` and ``turn_angle_deg`` come from ``body_radius_m`` and
+    ``actions.turn_deg`` (see :meth:`planner_config`)."""
     local_planner: Literal["safe", "plain"] = "safe"
     """``"safe"``: the paper's SafeFMMPlanner (Eq. 6) drives; ``"plain"``: SemExp's
     FMMPlanner does (the ablation row "w/o safe FMMPlanner")."""
@@ -135,8 +137,10 @@ class AgentConfig:
         return replace(self.occupancy, agent_radius_m=self.body_radius_m)
 
     def planner_config(self) -> SafeFMMPlannerConfig:
-        """``planner`` with the body radius passed down."""
-        return replace(self.planner, agent_radius_m=self.body_radius_m)
+        """``planner`` with the body radius and the action space's turn angle passed down."""
+        return replace(
+            self.planner, agent_radius_m=self.body_radius_m, turn_angle_deg=self.actions.turn_deg
+        )
 
     def __post_init__(self) -> None:
         if self.max_steps < 1:
@@ -159,4 +163,10 @@ class AgentConfig:
                     f"AgentConfig.{name}.agent_radius_m = {value} differs from body_radius_m = "
                     f"{self.body_radius_m}: set AgentConfig.body_radius_m (one setting for the body)"
                 )
+        turn = self.planner.turn_angle_deg
+        if turn not in (SafeFMMPlannerConfig().turn_angle_deg, self.actions.turn_deg):
+            raise ConfigError(
+                f"AgentConfig.planner.turn_angle_deg = {turn} differs from actions.turn_deg = "
+                f"{self.actions.turn_deg}: set ActionConfig.turn_deg (one setting for the turn)"
+            )
         self.planner_config()  # the planner's own checks (e.g. body radius < safe radius)
