@@ -54,6 +54,7 @@ LAYERS: tuple[Layer, ...] = (
             f"{ROOT}.actions",
             f"{ROOT}._validate",
             f"{ROOT}._optional",
+            f"{ROOT}.overrides",
         ),
     ),
     Layer("geometry", 1, (f"{ROOT}.geometry",)),

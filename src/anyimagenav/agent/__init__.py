@@ -6,7 +6,7 @@ shape (:class:`anyimagenav.types.Agent`); :class:`HabitatAgentAdapter` drops it 
 in any simulator. Importing this package loads no evaluation or simulator code.
 """
 
-from anyimagenav.agent.agent import AnyImageNavAgent, GoalEstimate
+from anyimagenav.agent.agent import AnyImageNavAgent
 from anyimagenav.agent.config import (
     ActionConfig,
     AgentConfig,
@@ -15,6 +15,7 @@ from anyimagenav.agent.config import (
     CascadeConfig,
     ExploreConfig,
     StuckConfig,
+    TargetPlacementConfig,
 )
 from anyimagenav.agent.habitat import (
     HabitatAdapterConfig,
@@ -22,6 +23,7 @@ from anyimagenav.agent.habitat import (
     habitat_action,
     pose_from_gps_compass,
 )
+from anyimagenav.agent.outcomes import GoalEstimate, StopReason
 from anyimagenav.agent.trace import NavState, StepRecord, action_to_str
 
 __all__ = [
@@ -37,7 +39,9 @@ __all__ = [
     "HabitatAgentAdapter",
     "NavState",
     "StepRecord",
+    "StopReason",
     "StuckConfig",
+    "TargetPlacementConfig",
     "action_to_str",
     "habitat_action",
     "pose_from_gps_compass",

@@ -36,10 +36,10 @@ from typing import Any
 from anyimagenav.actions import AgentAction
 from anyimagenav.agent import AgentConfig, AnyImageNavAgent, action_to_str
 from anyimagenav.eval.episode import ExplainedAgent, run_episode
-from anyimagenav.eval.overrides import apply_overrides, nest_dotted
 from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS, episode_from_record
 from anyimagenav.exploration import FrontierScorerConfig
 from anyimagenav.mapping.relevance import RelevanceGateConfig, RelevanceMapConfig
+from anyimagenav.overrides import apply_overrides, nest_dotted
 from anyimagenav.sim import (
     MeshSimulator,
     Scene,

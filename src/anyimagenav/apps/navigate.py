@@ -327,7 +327,11 @@ def navigate(
                 stopped = True
                 break
             obs = recording.step(action)
-        stop_reason = agent.stop_reason if stopped else "simulator step limit"
+        stop_reason = (
+            str(agent.stop_reason)
+            if stopped and agent.stop_reason is not None
+            else "simulator step limit"
+        )
         xy = np.asarray(recording.trajectory_xy, dtype=np.float64)
         metrics["path_length_m"] = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
     final = sim.agent_world_from_cam()

@@ -17,9 +17,9 @@ from typing import Any, TextIO
 from anyimagenav.errors import AnyImageNavError, ConfigError, format_choices
 from anyimagenav.eval.executors import make_executor
 from anyimagenav.eval.harness import check_out_dir, evaluate, write_json_atomic
-from anyimagenav.eval.overrides import merge_overrides
 from anyimagenav.eval.presets import ABLATIONS, Preset
 from anyimagenav.eval.runner import DEFAULT_RUNNER, preflight
+from anyimagenav.overrides import merge_overrides
 
 __all__ = ["ablation_markdown", "run_ablation"]
 

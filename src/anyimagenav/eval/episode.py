@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.actions import DiscreteAction
+from anyimagenav.agent.outcomes import StopReason
 from anyimagenav.errors import ConfigError
 from anyimagenav.eval import metrics
 from anyimagenav.geometry.transforms import yaw_of
@@ -97,8 +98,10 @@ class ExplainedAgent(Agent, Protocol):
         ...
 
     @property
-    def stop_reason(self) -> str:
-        """Why the agent stopped (``"stuck"`` when it gave up after its recoveries)."""
+    def stop_reason(self) -> str | None:
+        """Why the agent stopped (a ``str`` enum such as
+        :class:`~anyimagenav.agent.StopReason`; ``StopReason.STUCK`` when it gave up after
+        its recoveries), None while it has not."""
         ...
 
     @property
@@ -225,10 +228,10 @@ def failure_label(
             ):
                 return "premature_acceptance"
             return "wrong_pose"
-        if agent.stop_reason == "stuck" or agent.was_stuck:
+        if agent.stop_reason == StopReason.STUCK or agent.was_stuck:
             return "stuck"
         return "wrong_pose"
-    if agent.stop_reason == "stuck":
+    if agent.stop_reason == StopReason.STUCK:
         return "stuck"
     for r in agent.trace:
         if (
@@ -311,7 +314,8 @@ def run_episode(
     if isinstance(agent, ExplainedAgent):
         est = agent.estimate
         failure = failure_label(agent, gt, success=ok, success_distance_m=success_distance_m)
-        calls, faults, reason = int(agent.geometry_calls), int(agent.faults), agent.stop_reason
+        calls, faults = int(agent.geometry_calls), int(agent.faults)
+        reason = str(agent.stop_reason) if agent.stop_reason is not None else "STOP"
     est_err = est_head = None
     if est is not None:
         est_err = metrics.position_error_m(est.world_from_cam[:2, 3], gt[:2, 3])
