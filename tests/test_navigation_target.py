@@ -17,6 +17,7 @@ from anyimagenav.navigation import (
     EventKind,
     PlacementStatus,
     TargetPlacementConfig,
+    distance_from_explored_m,
     goal_estimate,
     heading_of,
     place_target,
@@ -95,3 +96,37 @@ def test_config_validation() -> None:
         TargetPlacementConfig(snap_radius_m=-1.0)
     with pytest.raises(ConfigError, match="margin_cells"):
         TargetPlacementConfig(margin_cells=-1)
+
+
+def test_distance_from_explored_box() -> None:
+    explored = np.zeros(SPEC.shape, bool)
+    assert distance_from_explored_m(np.array([50.0, 50.0]), explored, SPEC) == 0.0  # no evidence
+    explored[2:5, 3:6] = True  # x in [0.3, 0.6), y in [0.2, 0.5)
+    assert distance_from_explored_m(np.array([0.4, 0.3]), explored, SPEC) == 0.0
+    assert distance_from_explored_m(np.array([0.6, 0.9]), explored, SPEC) == pytest.approx(0.4)
+    assert distance_from_explored_m(np.array([1.0, 0.8]), explored, SPEC) == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("far_xy", [(1e4, 1e4), (1e30, 0.0), (0.5, 25.0)])
+def test_a_confident_far_away_estimate_is_refused_not_a_crash(far_xy: tuple[float, float]) -> None:
+    # Issue 14: a prediction placing the goal 10 km away (or at 1e30) used to grow the map
+    # until MemoryError / ValueError, outside the fault isolation.
+    occ = OccupancyMap(OccupancyMapConfig(cell_m=0.1), spec=SPEC)
+    occ.explored[...] = False
+    occ.explored[5:15, 5:15] = True
+    cm = Costmap(occ, BlockedCells(0.1, body_radius_m=0.18, cell_m=0.1), SafeFMMPlanner())
+    pose = look_at([far_xy[0], far_xy[1], 0.88], [far_xy[0], far_xy[1] + 1.0, 0.88])
+    loc = LocalizationResult(accepted=True, reason="", goal_world_from_cam=pose)
+    notes: list = []
+    assert goal_estimate(loc, 0.99, 3, cm, notes) is None
+    assert [e.kind for e in notes] == [EventKind.ESTIMATE_REJECTED]
+    assert "from the explored area" in notes[0].detail
+    assert occ.spec == SPEC  # the map did not grow
+    # Within the allowed distance the estimate is kept (the map grows to hold it).
+    near = look_at([2.5, 2.5, 0.88], [2.5, 3.5, 0.88])
+    ok = goal_estimate(
+        LocalizationResult(accepted=True, reason="", goal_world_from_cam=near), 0.9, 3, cm, []
+    )
+    assert ok is not None
+    with pytest.raises(ConfigError, match="max_distance_from_explored_m"):
+        TargetPlacementConfig(max_distance_from_explored_m=0.0)

@@ -197,8 +197,8 @@ class Costmap:
         Returns:
             The planner's result, or None when it raised (noted in ``notes``).
         """
-        self.occupancy.ensure_contains(np.stack([xy, target_xy]), 1.0)
         try:
+            self.occupancy.ensure_contains(np.stack([xy, target_xy]), 1.0)
             res = self.local_planner.plan(
                 self.obstacle_grid(), self.occupancy.spec, xy, yaw_rad, target_xy
             )

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from anyimagenav.errors import ConfigError, DegenerateInputError
+from anyimagenav.errors import ConfigError, DegenerateInputError, MapBoundsError
 from anyimagenav.geometry.transforms import camera_yaw_pitch
 from anyimagenav.localization.localizer import LocalizationResult
 from anyimagenav.mapping.grid import GridSpec
@@ -29,6 +29,7 @@ __all__ = [
     "PlacementStatus",
     "TargetPlacement",
     "TargetPlacementConfig",
+    "distance_from_explored_m",
     "goal_estimate",
     "heading_of",
     "nearest_true",
@@ -45,9 +46,18 @@ class TargetPlacementConfig:
     margin_cells: int = 2
     """Cells of free margin kept around the snapped target (beyond the body radius
     the free grid already excludes), so the body fits despite the discretisation."""
+    max_distance_from_explored_m: float = 10.0
+    """An estimate farther than this from the explored area's bounding box is
+    implausible (a goal photo is registered against what the agent has seen, so its
+    camera stands near it) and is refused instead of growing the map toward it."""
 
     def __post_init__(self) -> None:
         check_positive("TargetPlacementConfig", "snap_radius_m", self.snap_radius_m, zero_ok=True)
+        check_positive(
+            "TargetPlacementConfig",
+            "max_distance_from_explored_m",
+            self.max_distance_from_explored_m,
+        )
         if self.margin_cells < 0:
             raise ConfigError("TargetPlacementConfig.margin_cells must be >= 0")
 
@@ -94,6 +104,32 @@ def nearest_true(
         return None
     i = int(np.argmin(np.where(ok, d2, np.inf)))
     return np.array([cx.flat[i], cy.flat[i]], dtype=np.float64)
+
+
+def distance_from_explored_m(
+    xy: NDArray[np.float64], explored: NDArray[np.bool_], spec: GridSpec
+) -> float:
+    """Distance (m) from a point to the bounding box of the explored cells (0 inside it).
+
+    Args:
+        xy: (2,) world point.
+        explored: (rows, cols) cells seen so far.
+        spec: Their grid.
+
+    Returns:
+        The distance; 0 when nothing is explored yet (no evidence either way).
+    """
+    rows = np.flatnonzero(explored.any(axis=1))
+    if rows.size == 0:
+        return 0.0
+    cols = np.flatnonzero(explored.any(axis=0))
+    ox, oy = spec.origin_xy_m
+    c = spec.cell_m
+    x0, x1 = ox + cols[0] * c, ox + (cols[-1] + 1) * c
+    y0, y1 = oy + rows[0] * c, oy + (rows[-1] + 1) * c
+    dx = max(x0 - float(xy[0]), 0.0, float(xy[0]) - x1)
+    dy = max(y0 - float(xy[1]), 0.0, float(xy[1]) - y1)
+    return float(math.hypot(dx, dy))
 
 
 def place_target(
@@ -215,7 +251,21 @@ def goal_estimate(
         )
         return None
     occ = costmap.occupancy
-    occ.ensure_contains(goal_xy, 1.0)
+    far = distance_from_explored_m(goal_xy, occ.explored, occ.spec) if occ.has_grid else 0.0
+    if far > cfg.max_distance_from_explored_m:
+        notes.append(
+            Event(
+                EventKind.ESTIMATE_REJECTED,
+                f"estimate rejected: {far:.3g} m from the explored area "
+                f"(> max_distance_from_explored_m = {cfg.max_distance_from_explored_m:g})",
+            )
+        )
+        return None
+    try:
+        occ.ensure_contains(goal_xy, 1.0)
+    except MapBoundsError as exc:
+        notes.append(Event(EventKind.ESTIMATE_REJECTED, f"estimate rejected: {exc}"))
+        return None
     spot = place_target(goal_xy, costmap.free_grid(), occ.explored, occ.spec, cfg)
     if spot.target_xy is None:
         msg = (
