@@ -100,3 +100,17 @@ def test_safe_planner_turns_like_the_action_space() -> None:
         AgentConfig(
             actions=ActionConfig(turn_deg=10.0), planner=SafeFMMPlannerConfig(turn_angle_deg=20.0)
         )
+
+
+def test_the_evaluated_agent_plans_for_the_simulated_body() -> None:
+    from anyimagenav.apps.agent_runner import build_configs
+
+    agent_cfg, sim_cfg, _ = build_configs({"sim": {"body.radius_m": 0.25}})
+    assert sim_cfg.body.radius_m == 0.25
+    assert agent_cfg.body_radius_m == 0.25
+    assert agent_cfg.planner_config().agent_radius_m == 0.25
+    default_agent, default_sim, _ = build_configs({})
+    assert default_agent.body_radius_m == default_sim.body.radius_m == 0.18
+    # An explicit agent setting still wins (a robot that plans with extra margin).
+    margin, _, _ = build_configs({"agent": {"body_radius_m": 0.22}})
+    assert margin.body_radius_m == 0.22

@@ -70,8 +70,8 @@ def build_configs(config: Mapping[str, Any]) -> tuple[AgentConfig, SimConfig, di
     """``(AgentConfig, SimConfig, task settings)`` from a run configuration.
 
     Task settings come first (the simulator's sensor and step sizes, and the
-    agent's matching action space and budget), then the explicit ``agent`` and
-    ``sim`` overrides. The simulator's noise comes from ``sim.noise`` if given, else
+    agent's matching action space, budget and body radius, taken from the simulated
+    body), then the explicit ``agent`` and ``sim`` overrides. The simulator's noise comes from ``sim.noise`` if given, else
     from the task settings' ``noise`` (a level name such as ``"standard"``, or an object;
     absent: clean).
 
@@ -102,6 +102,8 @@ def build_configs(config: Mapping[str, Any]) -> tuple[AgentConfig, SimConfig, di
             "max_turn_deg": sim_cfg.max_turn_deg,
         },
         "max_steps": int(task["max_steps"]),
+        # One body: the agent plans for the body the simulator moves.
+        "body_radius_m": sim_cfg.body.radius_m,
     }
     types = _DEFAULT_TYPES
     agent_cfg = apply_overrides(AgentConfig(), agent_base, prefix="task", default_types=types)
