@@ -122,14 +122,16 @@ def test_time_limit_validation() -> None:
         make_executor("ray", 1, episode_timeout_s=5.0)
 
 
-def test_killed_run_leaves_no_worker_behind(tmp_path: Path) -> None:
+def test_killed_run_leaves_no_worker_behind_and_resumes(tmp_path: Path) -> None:
     # A run of slow episodes on 2 workers, killed with SIGKILL: the workers and the
-    # resource tracker must go away by themselves.
+    # resource tracker must go away by themselves, and --resume finishes the set with
+    # every episode recorded exactly once.
+    eps = [{"episode_id": f"ep{i}"} for i in range(6)]
+    cfg = {"synthetic": {"sleep_s": 2.0}}
     script = textwrap.dedent(
         f"""
         from anyimagenav.eval.harness import evaluate
-        eps = [{{"episode_id": f"ep{{i}}"}} for i in range(8)]
-        evaluate(eps, {str(tmp_path / "run")!r}, config={{"synthetic": {{"sleep_s": 30}}}},
+        evaluate({eps!r}, {str(tmp_path / "run")!r}, config={cfg!r},
                  runner={SYN!r}, executor="process", workers=2, progress=False)
         """
     )
@@ -155,3 +157,11 @@ def test_killed_run_leaves_no_worker_behind(tmp_path: Path) -> None:
     for k in left:  # do not leak them into the rest of the test session
         os.kill(k, signal.SIGKILL)
     assert not left, f"processes outlived the killed run: {left}"
+    results = tmp_path / "run" / "results.jsonl"
+    before = len(read_results(results)) if results.exists() else 0
+    assert before < len(eps)  # killed part-way
+    s = evaluate(eps, tmp_path / "run", config=cfg, runner=SYN, executor="process", workers=2,
+                 progress=False, resume=True)  # fmt: skip
+    ids = [str(r["episode_id"]) for r in read_results(results)]
+    assert sorted(ids) == sorted(e["episode_id"] for e in eps)  # each exactly once
+    assert s["n_ok"] == len(eps) and s["n_errors"] == 0
