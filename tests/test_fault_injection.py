@@ -19,7 +19,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-pytest.importorskip("open3d")
+from anyimagenav._optional import is_available
+
+# Not pytest.importorskip: the process executor's workers import this module too, and
+# only the library's door to open3d loads libusb where the system has none.
+if not is_available("open3d"):
+    pytest.skip("the built-in simulator needs open3d", allow_module_level=True)
 
 RUNNER = "test_fault_injection:FaultyAgentRunner"
 FAULTS = (
