@@ -120,7 +120,7 @@ def test_scores_follow_the_documented_layout(
     assert np.all((feat >= 0) & (feat <= 1))
     assert feat[-1] == pytest.approx(min(1.0, x["photometric_ncc"]))  # type: ignore[type-var]
     assert x["goal_index"] == 4 and x["failure"] is None
-    assert x["pnp_method"] in ("SOLVEPNP_SQPNP", "SOLVEPNP_EPNP", "SOLVEPNP_ITERATIVE")
+    assert x["pnp_method"] == "USAC"  # the default ransac_method
     assert x["hfov_deg"] == pytest.approx(90.0) and x["hfov_estimated"] is False
     assert float(x["reproj_error_px"]) < 1.5  # type: ignore[arg-type]
     assert set(x["timing_ms"]) >= {"features", "matching", "pnp", "photometric", "total"}  # type: ignore[arg-type]
@@ -261,6 +261,49 @@ def test_deterministic_with_and_without_cache(room: SyntheticRoom) -> None:
         np.testing.assert_array_equal(a.feature_scores, other.feature_scores)  # type: ignore[arg-type]
 
 
+def test_usac_is_seeded_and_classic_ransac_stays_available(room: SyntheticRoom) -> None:
+    case = make_geometry_case(2, n_keyframes=4, image_size=SIZE, room=room)
+    truth = case.world_from_cam[-1]
+    runs = {
+        seed: WeightFreeGeometry(ransac_seed=seed, feature_cache_size=0).infer(list(case.views))
+        for seed in (0, 0, 7)
+    }
+    again = WeightFreeGeometry(ransac_seed=0).infer(list(case.views))
+    np.testing.assert_array_equal(runs[0].world_from_cam, again.world_from_cam)
+    for pred in runs.values():
+        assert pred.pose_valid[-1] and pred.extras["pnp_method"] == "USAC"  # type: ignore[index]
+        pos, rot = pose_error(pred.world_from_cam[-1], truth)
+        assert pos < 0.05 and rot < 1.0
+    classic = WeightFreeGeometry(ransac_method="classic").infer(list(case.views))
+    assert classic.extras["pnp_method"] in ("SOLVEPNP_SQPNP", "SOLVEPNP_EPNP", "SOLVEPNP_ITERATIVE")
+    pos, rot = pose_error(classic.world_from_cam[-1], truth)
+    assert pos < 0.05 and rot < 1.0
+    with pytest.raises(ConfigError, match="ransac_method"):
+        WeightFreeGeometryConfig(ransac_method="magic")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="match_cache_size"):
+        WeightFreeGeometryConfig(match_cache_size=-1)
+
+
+def test_sliding_window_reuses_features_and_matches(room: SyntheticRoom) -> None:
+    """A window shifted by one keyframe computes one new image and matches one new pair."""
+    case = make_geometry_case(5, n_keyframes=5, image_size=SIZE, room=room)
+    views = list(case.views)
+    goal = views[-1]
+    backend = WeightFreeGeometry()
+    first = backend.infer([*views[0:4], goal])
+    assert backend.cache_stats == {"feature_hits": 0, "feature_misses": 5, "match_hits": 0}
+    second = backend.infer([*views[1:5], goal])
+    assert backend.cache_stats == {"feature_hits": 4, "feature_misses": 6, "match_hits": 3}
+    fresh = WeightFreeGeometry(feature_cache_size=0).infer([*views[1:5], goal])
+    np.testing.assert_array_equal(second.world_from_cam, fresh.world_from_cam)
+    np.testing.assert_array_equal(second.attention_scores, fresh.attention_scores)  # type: ignore[arg-type]
+    assert first.pose_valid[-1] and second.pose_valid[-1]  # type: ignore[index]
+    no_match_cache = WeightFreeGeometry(match_cache_size=0)
+    no_match_cache.infer([*views[0:4], goal])
+    no_match_cache.infer([*views[1:5], goal])
+    assert no_match_cache.cache_stats["match_hits"] == 0
+
+
 def test_frame_budget_keeps_first_and_last_keyframes(room: SyntheticRoom) -> None:
     case = make_geometry_case(6, n_keyframes=5, image_size=(160, 128), room=room)
     pred = WeightFreeGeometry(max_keyframes=3).infer(list(case.views))
@@ -374,7 +417,9 @@ def test_sqpnp_assertion_falls_back_to_epnp() -> None:
     k = CameraIntrinsics.from_hfov(256, 256, 90.0).K
     img = obj[:, :2] / obj[:, 2:] * k[0, 0] + k[0, 2]
     fake = _SqpnpAlwaysFails(cv2)
-    sol = _pnp.solve_pnp_ransac(fake, obj, img, k, reproj_px=2.0, iterations=200, confidence=0.99)
+    sol = _pnp.solve_pnp_ransac(
+        fake, obj, img, k, reproj_px=2.0, iterations=200, confidence=0.99, method="classic"
+    )
     assert sol is not None and sol.method == "SOLVEPNP_EPNP"
     assert fake.calls[:2] == [cv2.SOLVEPNP_SQPNP, cv2.SOLVEPNP_EPNP]
     assert sol.n_inliers == 60
@@ -385,6 +430,42 @@ def test_sqpnp_assertion_falls_back_to_epnp() -> None:
         )
         is None
     )
+
+
+class _UsacAlwaysFails:
+    """cv2 stand-in whose USAC entry point (``params=``) raises."""
+
+    def __init__(self, cv2: object) -> None:
+        self._cv2 = cv2
+        self.usac_calls = 0
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._cv2, name)
+
+    def solvePnPRansac(self, *args: object, **kw: object) -> object:
+        if "params" in kw:
+            self.usac_calls += 1
+            raise self._cv2.error("(-215:Assertion failed) in USAC")  # type: ignore[attr-defined]
+        return self._cv2.solvePnPRansac(*args, **kw)  # type: ignore[attr-defined]
+
+
+def test_usac_failure_falls_back_to_classic_ransac() -> None:
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(0)
+    obj = rng.uniform(-1, 1, (60, 3)) + [0.0, 0.0, 4.0]
+    k = CameraIntrinsics.from_hfov(256, 256, 90.0).K
+    img = obj[:, :2] / obj[:, 2:] * k[0, 0] + k[0, 2]
+    usac = _pnp.solve_pnp_ransac(cv2, obj, img, k, reproj_px=2.0, iterations=200, confidence=0.99)
+    assert usac is not None and usac.method == "USAC" and usac.n_inliers == 60
+    np.testing.assert_allclose(usac.cam_from_world, np.eye(4), atol=1e-4)
+    fake = _UsacAlwaysFails(cv2)
+    sol = _pnp.solve_pnp_ransac(fake, obj, img, k, reproj_px=2.0, iterations=200, confidence=0.99)
+    assert fake.usac_calls == 1
+    assert sol is not None and sol.method == "SOLVEPNP_SQPNP" and sol.n_inliers == 60
+    with pytest.raises(ConfigError, match="method"):
+        _pnp.solve_pnp_ransac(
+            cv2, obj, img, k, reproj_px=2.0, iterations=9, confidence=0.9, method="x"
+        )
 
 
 def test_refine_pose_and_focal_recovers_the_focal_length() -> None:

@@ -7,9 +7,11 @@ intrinsics and odometry pose, so the goal camera is a PnP problem:
    matches pass Lowe's ratio test and a mutual-nearest-neighbour check.
 2. Keyframe keypoints are lifted to 3-D world points with their depth
    (bilinear, rejected near depth edges) and pose.
-3. ``cv2.solvePnPRansac`` (SQPnP, falling back to EPnP and the iterative
-   solver when OpenCV's occasional SQPnP assertion fires), then
-   Levenberg-Marquardt refinement on the inliers.
+3. ``cv2.solvePnPRansac`` in OpenCV's USAC framework (seeded LO-RANSAC with
+   P3P samples, stopping once the inlier ratio found makes ``ransac_confidence``
+   reachable; ``ransac_method="classic"`` is the SQPnP RANSAC, falling back to
+   EPnP and the iterative solver when OpenCV's occasional SQPnP assertion
+   fires), then Levenberg-Marquardt refinement on the inliers.
 4. When the goal's intrinsics are unknown (a user's photo), RANSAC runs over a
    grid of horizontal fields of view, the best inlier count wins, and the
    focal length is refined jointly with the pose.
@@ -21,8 +23,9 @@ intrinsics and odometry pose, so the goal camera is a PnP problem:
    outliers (up to ``max_hypotheses``) and the photometrically best pose wins.
 6. Inlier gate (``min_inliers``, 12) and NCC gate (``min_ncc``).
 
-Everything is deterministic: OpenCV's RANSAC uses a fixed internal seed, and
-the SIFT cache is keyed by pixel content.
+Everything is deterministic: RANSAC is seeded (``ransac_seed``), and the SIFT
+and match caches are keyed by pixel content, so a cache hit returns what a
+recomputation would.
 
 Measured on synthetic textured rooms (DESIGN.md section 4): goals 0.5-3 m and
 up to 60 deg from the nearest of 6 keyframes registered with median error
@@ -59,7 +62,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,6 +70,7 @@ from numpy.typing import NDArray
 from anyimagenav._optional import require
 from anyimagenav.backends.base import GeometryView, MultiViewPrediction
 from anyimagenav.backends.geometry._pnp import (
+    RANSAC_METHODS,
     PnPSolution,
     WarpSource,
     photometric_scores,
@@ -103,9 +107,16 @@ class WeightFreeGeometryConfig:
     """RANSAC inlier threshold in pixels of the goal image SIFT ran on (scaled up
     for a goal downscaled by ``max_image_side_px``)."""
     ransac_iterations: int = 1000
-    """RANSAC iterations (OpenCV stops earlier at ``ransac_confidence``)."""
+    """Most RANSAC iterations (it stops earlier once ``ransac_confidence`` is reached)."""
     ransac_confidence: float = 0.999
     """RANSAC confidence."""
+    ransac_method: Literal["usac", "classic"] = "usac"
+    """``"usac"``: OpenCV's USAC LO-RANSAC (P3P samples, MSAC score, local
+    optimisation; about 10x faster than ``"classic"`` on the agent's calls, with as
+    many or more inliers); ``"classic"``: OpenCV's RANSAC with SQPnP, EPnP and the
+    iterative solver as fallbacks."""
+    ransac_seed: int = 0
+    """Seed of the USAC generator (the same seed and input give the same pose)."""
     depth_edge_ratio: float = 0.05
     """A keypoint is not lifted when its 3 x 3 depth neighbourhood varies by more
     than this fraction (a depth edge: the point may belong to either surface)."""
@@ -146,6 +157,10 @@ class WeightFreeGeometryConfig:
     feature_cache_size: int = 64
     """Images whose SIFT features are kept between calls (keyed by pixel content);
     0 disables the cache. Sliding windows re-use most keyframes and the goal."""
+    match_cache_size: int = 256
+    """Image pairs (query, keyframe) whose descriptor matches are kept between calls
+    (keyed by both images' pixel content; needs the feature cache); 0 disables it.
+    A sliding window matches the goal against the same keyframes again."""
 
     def __post_init__(self) -> None:
         if self.max_keypoints < 8:
@@ -193,6 +208,12 @@ class WeightFreeGeometryConfig:
             raise ConfigError(f"max_keyframes must be >= 1 or None, got {self.max_keyframes}")
         if self.feature_cache_size < 0:
             raise ConfigError(f"feature_cache_size must be >= 0, got {self.feature_cache_size}")
+        if self.match_cache_size < 0:
+            raise ConfigError(f"match_cache_size must be >= 0, got {self.match_cache_size}")
+        if self.ransac_method not in RANSAC_METHODS:
+            raise ConfigError(
+                f"ransac_method must be one of {RANSAC_METHODS}, got {self.ransac_method!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -203,6 +224,12 @@ class _Features:
     """(n, 128) RootSIFT descriptors, unit L2 norm."""
     scale: float = 1.0
     """Size of the image SIFT ran on relative to the input (<= 1)."""
+    key: bytes = b""
+    """Content digest of the image (empty when the feature cache is off)."""
+
+
+_Matches = tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float32]]
+"""Query keypoint indices, keyframe keypoint indices and their descriptor similarity."""
 
 
 @dataclass(slots=True)
@@ -269,6 +296,9 @@ class WeightFreeGeometry:
             contrastThreshold=self.config.sift_contrast_threshold,
         )
         self._cache: OrderedDict[bytes, _Features] = OrderedDict()
+        self._match_cache: OrderedDict[bytes, _Matches] = OrderedDict()
+        self.cache_stats = {"feature_hits": 0, "feature_misses": 0, "match_hits": 0}
+        """Cache counters since construction (read them to see what the caches save)."""
 
     # -- public -----------------------------------------------------------------------
 
@@ -392,7 +422,9 @@ class WeightFreeGeometry:
             hit = self._cache.get(key)
             if hit is not None:
                 self._cache.move_to_end(key)
+                self.cache_stats["feature_hits"] += 1
                 return hit
+        self.cache_stats["feature_misses"] += 1
         cv2 = self._cv2
         grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
         side = max(grey.shape)
@@ -405,24 +437,38 @@ class WeightFreeGeometry:
             scale_xy = np.ones(2)
         kps, desc = self._sift.detectAndCompute(grey, None)
         if desc is None or len(kps) == 0:
-            feats = _Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32), scale)
+            feats = _Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32), scale, key)
         else:
             # OpenCV puts pixel centres at integers; the library at +0.5.
             # Continuous coordinates scale linearly under pixel-centre-aligned resizing.
             uv = (np.array([kp.pt for kp in kps], np.float64) + 0.5) / scale_xy
             d = desc.astype(np.float32)
             d /= np.maximum(d.sum(axis=1, keepdims=True), 1e-6)  # RootSIFT: L1, then sqrt
-            feats = _Features(uv, np.sqrt(d), scale)
+            feats = _Features(uv, np.sqrt(d), scale, key)
         if cache_on:
             self._cache[key] = feats
             while len(self._cache) > self.config.feature_cache_size:
                 self._cache.popitem(last=False)
         return feats
 
-    def _match(
-        self, a: _Features, b: _Features
-    ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float32]]:
-        """Ratio-test + mutual nearest neighbours from ``a`` to ``b``."""
+    def _match(self, a: _Features, b: _Features) -> _Matches:
+        """Ratio-test + mutual nearest neighbours from ``a`` to ``b`` (cached by content)."""
+        cache_on = self.config.match_cache_size > 0 and bool(a.key) and bool(b.key)
+        key = a.key + b.key
+        if cache_on:
+            hit = self._match_cache.get(key)
+            if hit is not None:
+                self._match_cache.move_to_end(key)
+                self.cache_stats["match_hits"] += 1
+                return hit
+        found = self._match_uncached(a, b)
+        if cache_on:
+            self._match_cache[key] = found
+            while len(self._match_cache) > self.config.match_cache_size:
+                self._match_cache.popitem(last=False)
+        return found
+
+    def _match_uncached(self, a: _Features, b: _Features) -> _Matches:
         empty = (np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, np.float32))
         if a.desc.shape[0] < 2 or b.desc.shape[0] < 2:
             return empty
@@ -681,6 +727,8 @@ class WeightFreeGeometry:
                 reproj_px=reproj_px,
                 iterations=cfg.ransac_iterations,
                 confidence=cfg.ransac_confidence,
+                method=cfg.ransac_method,
+                seed=cfg.ransac_seed,
             )
             if sub is None or sub.n_inliers < floor:
                 break
@@ -720,6 +768,8 @@ class WeightFreeGeometry:
                 reproj_px=reproj_px,
                 iterations=cfg.ransac_iterations,
                 confidence=cfg.ransac_confidence,
+                method=cfg.ransac_method,
+                seed=cfg.ransac_seed,
             )
 
         if intrinsics is not None:
