@@ -179,7 +179,8 @@ def solve_pnp_ransac(
         except cv2.error:
             pass  # the classic path below
         else:
-            return _solution(cv2, ok, rvec, tvec, idx, obj, img, k, reproj_px, "USAC")
+            sol = _solution(cv2, ok, rvec, tvec, idx, obj, img, k, reproj_px, "USAC")
+            return None if sol is None else _polish_sqpnp(cv2, obj64, img64, k, sol, reproj_px)
     for flag_name in _SOLVER_ORDER:
         try:
             ok, rvec, tvec, idx = cv2.solvePnPRansac(
@@ -198,6 +199,38 @@ def solve_pnp_ransac(
         if sol is not None:
             return sol
     return None
+
+
+def _polish_sqpnp(
+    cv2: Any,
+    obj: NDArray[np.float64],
+    img: NDArray[np.float64],
+    k: NDArray[np.float64],
+    sol: PnPSolution,
+    reproj_px: float,
+) -> PnPSolution:
+    """SQPnP's global least-squares pose on ``sol``'s inliers (what the classic path
+    ends with), re-scored; ``sol`` itself when SQPnP raises or keeps fewer inliers."""
+    sel = sol.inliers
+    if sel.sum() < 6:
+        return sol
+    try:
+        ok, rvec, tvec = cv2.solvePnP(
+            np.ascontiguousarray(obj[sel]),
+            np.ascontiguousarray(img[sel]),
+            k,
+            None,
+            flags=cv2.SOLVEPNP_SQPNP,
+        )
+    except cv2.error:
+        return sol
+    if not ok or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+        return sol
+    pose = _pose_from_rt(cv2, rvec, tvec)
+    mask, mean = count_inliers(pose, obj, img, k, reproj_px)
+    if mask.sum() < sol.n_inliers:
+        return sol
+    return PnPSolution(pose, mask, mean, sol.method)
 
 
 def _solution(
