@@ -34,6 +34,7 @@ nav:
   - Simulator and real meshes: simulator.md
   - Evaluation and the CLI: evaluation.md
   - Results: results.md
+  - Performance: performance.md
   - Paper vs here: paper_vs_here.md
   - Troubleshooting: troubleshooting.md
 plugins:
