@@ -120,7 +120,7 @@ def test_scores_follow_the_documented_layout(
     assert np.all((feat >= 0) & (feat <= 1))
     assert feat[-1] == pytest.approx(min(1.0, x["photometric_ncc"]))  # type: ignore[type-var]
     assert x["goal_index"] == 4 and x["failure"] is None
-    assert x["pnp_method"] == "USAC"  # the default ransac_method
+    assert x["pnp_method"] in ("SOLVEPNP_SQPNP", "SOLVEPNP_EPNP", "SOLVEPNP_ITERATIVE")
     assert x["hfov_deg"] == pytest.approx(90.0) and x["hfov_estimated"] is False
     assert float(x["reproj_error_px"]) < 1.5  # type: ignore[arg-type]
     assert set(x["timing_ms"]) >= {"features", "matching", "pnp", "photometric", "total"}  # type: ignore[arg-type]
@@ -261,20 +261,22 @@ def test_deterministic_with_and_without_cache(room: SyntheticRoom) -> None:
         np.testing.assert_array_equal(a.feature_scores, other.feature_scores)  # type: ignore[arg-type]
 
 
-def test_usac_is_seeded_and_classic_ransac_stays_available(room: SyntheticRoom) -> None:
+def test_usac_is_seeded_and_classic_ransac_is_the_default(room: SyntheticRoom) -> None:
     case = make_geometry_case(2, n_keyframes=4, image_size=SIZE, room=room)
     truth = case.world_from_cam[-1]
     runs = {
-        seed: WeightFreeGeometry(ransac_seed=seed, feature_cache_size=0).infer(list(case.views))
-        for seed in (0, 0, 7)
+        seed: WeightFreeGeometry(
+            ransac_method="usac", ransac_seed=seed, feature_cache_size=0
+        ).infer(list(case.views))
+        for seed in (0, 7)
     }
-    again = WeightFreeGeometry(ransac_seed=0).infer(list(case.views))
+    again = WeightFreeGeometry(ransac_method="usac", ransac_seed=0).infer(list(case.views))
     np.testing.assert_array_equal(runs[0].world_from_cam, again.world_from_cam)
     for pred in runs.values():
         assert pred.pose_valid[-1] and pred.extras["pnp_method"] == "USAC"  # type: ignore[index]
         pos, rot = pose_error(pred.world_from_cam[-1], truth)
         assert pos < 0.05 and rot < 1.0
-    classic = WeightFreeGeometry(ransac_method="classic").infer(list(case.views))
+    classic = WeightFreeGeometry().infer(list(case.views))
     assert classic.extras["pnp_method"] in ("SOLVEPNP_SQPNP", "SOLVEPNP_EPNP", "SOLVEPNP_ITERATIVE")
     pos, rot = pose_error(classic.world_from_cam[-1], truth)
     assert pos < 0.05 and rot < 1.0
@@ -455,11 +457,15 @@ def test_usac_failure_falls_back_to_classic_ransac() -> None:
     obj = rng.uniform(-1, 1, (60, 3)) + [0.0, 0.0, 4.0]
     k = CameraIntrinsics.from_hfov(256, 256, 90.0).K
     img = obj[:, :2] / obj[:, 2:] * k[0, 0] + k[0, 2]
-    usac = _pnp.solve_pnp_ransac(cv2, obj, img, k, reproj_px=2.0, iterations=200, confidence=0.99)
+    usac = _pnp.solve_pnp_ransac(
+        cv2, obj, img, k, reproj_px=2.0, iterations=200, confidence=0.99, method="usac"
+    )
     assert usac is not None and usac.method == "USAC" and usac.n_inliers == 60
     np.testing.assert_allclose(usac.cam_from_world, np.eye(4), atol=1e-4)
     fake = _UsacAlwaysFails(cv2)
-    sol = _pnp.solve_pnp_ransac(fake, obj, img, k, reproj_px=2.0, iterations=200, confidence=0.99)
+    sol = _pnp.solve_pnp_ransac(
+        fake, obj, img, k, reproj_px=2.0, iterations=200, confidence=0.99, method="usac"
+    )
     assert fake.usac_calls == 1
     assert sol is not None and sol.method == "SOLVEPNP_SQPNP" and sol.n_inliers == 60
     with pytest.raises(ConfigError, match="method"):
@@ -604,3 +610,55 @@ def test_zbuffer_keeps_the_nearest_surface() -> None:
     img, mask = _pnp._zbuffer(lin, z, val, 5)
     np.testing.assert_array_equal(mask, [True, True, False, True, False])
     np.testing.assert_allclose(img, [0.5, 0.3, 0.0, 0.2, 0.0])
+
+
+def test_gate_iterations_follow_the_acceptable_inlier_ratio() -> None:
+    # 12 of 12: any sample is all-inlier; 12 of 24: p = (12*11*10*9*8)/(24*23*22*21*20).
+    assert _pnp.gate_iterations(12, 12, 0.999, 1000) == 1
+    p = (12 * 11 * 10 * 9 * 8) / (24 * 23 * 22 * 21 * 20)
+    assert _pnp.gate_iterations(24, 12, 0.999, 1000) == math.ceil(
+        math.log(0.001) / math.log(1.0 - p)
+    )
+    assert _pnp.gate_iterations(24, 12, 0.999, 1000) == 368
+    assert _pnp.gate_iterations(200, 12, 0.999, 1000) == 1000  # the cap
+    assert _pnp.gate_iterations(4, 12, 0.999, 1000) == 1000  # too few to sample
+
+
+class _CountingCv2:
+    """cv2 stand-in that counts classic RANSAC runs."""
+
+    def __init__(self, cv2: object) -> None:
+        self._cv2 = cv2
+        self.runs: list[tuple[int, int]] = []
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._cv2, name)
+
+    def solvePnPRansac(self, *args: object, **kw: object) -> object:
+        self.runs.append((int(kw["flags"]), int(kw["iterationsCount"])))  # type: ignore[call-overload]
+        return self._cv2.solvePnPRansac(*args, **kw)  # type: ignore[attr-defined]
+
+
+def test_classic_ransac_stops_without_consensus_and_caps_iterations() -> None:
+    cv2 = pytest.importorskip("cv2")
+    rng = np.random.default_rng(3)
+    k = CameraIntrinsics.from_hfov(256, 256, 90.0).K
+    obj = rng.uniform(-1, 1, (20, 3)) + [0.0, 0.0, 4.0]
+    noise = rng.uniform(0, 256, (20, 2))  # no consistent pose at all
+    fake = _CountingCv2(cv2)
+    sol = _pnp.solve_pnp_ransac(
+        fake, obj, noise, k, reproj_px=1.0, iterations=1000, confidence=0.999, min_inliers=12
+    )
+    if sol is None:  # no consensus: SQPnP only, EPnP and the iterative solver not run
+        assert [f for f, _ in fake.runs] == [cv2.SOLVEPNP_SQPNP]
+    else:
+        assert sol.n_inliers < 12
+    assert fake.runs[0][1] == _pnp.gate_iterations(20, 12, 0.999, 1000) < 1000
+    # The capped run finds the same pose as the uncapped one on a clean problem.
+    img = obj[:, :2] / obj[:, 2:] * k[0, 0] + k[0, 2]
+    capped = _pnp.solve_pnp_ransac(
+        cv2, obj, img, k, reproj_px=2.0, iterations=1000, confidence=0.999, min_inliers=12
+    )
+    full = _pnp.solve_pnp_ransac(cv2, obj, img, k, reproj_px=2.0, iterations=1000, confidence=0.999)
+    assert capped is not None and full is not None and capped.n_inliers == 20
+    np.testing.assert_array_equal(capped.cam_from_world, full.cam_from_world)

@@ -23,6 +23,7 @@ __all__ = [
     "PnPSolution",
     "WarpSource",
     "count_inliers",
+    "gate_iterations",
     "photometric_scores",
     "refine_pose",
     "refine_pose_and_focal",
@@ -145,19 +146,27 @@ def solve_pnp_ransac(
     reproj_px: float,
     iterations: int,
     confidence: float,
-    method: str = "usac",
+    method: str = "classic",
     seed: int = 0,
+    min_inliers: int | None = None,
 ) -> PnPSolution | None:
     """RANSAC PnP; None when no pose is found.
 
-    ``method="usac"`` (the default) runs OpenCV's USAC LO-RANSAC seeded with
-    ``seed``: it stops as soon as the inlier ratio found makes ``confidence``
-    reachable (a tenth of the classic RANSAC's time on the agent's calls, with
-    at least as many inliers); if USAC raises, the classic path runs.
-    ``method="classic"`` is ``cv2.solvePnPRansac`` with SQPnP minimal solves,
-    falling back to EPnP and the iterative solver when one raises or finds no
-    consensus (its generator has a fixed internal seed; ``seed`` is unused).
-    Both are deterministic for the same input and seed.
+    ``method="classic"`` (the default) is ``cv2.solvePnPRansac`` with the SQPnP
+    solver, falling back to EPnP and the iterative solver when one raises or
+    returns an unusable pose. All three draw the same EPnP minimal samples from
+    OpenCV's fixed-seed generator, so when one finds no consensus at all, the
+    others cannot either and are not run (``seed`` is unused here).
+    ``method="usac"`` runs OpenCV's USAC LO-RANSAC (P3P samples) seeded with
+    ``seed``, then SQPnP's least-squares pose on its inliers; if USAC raises,
+    the classic path runs. Both are deterministic for the same input and seed.
+
+    ``min_inliers``: a pose with fewer inliers will be rejected anyway, so the
+    iteration count is capped at what finding an all-inlier sample among
+    ``min_inliers`` inliers with ``confidence`` needs
+    (:func:`gate_iterations`); the capped run draws the same samples as the
+    uncapped one, in the same order, and stops earlier only where the inlier
+    ratio of an acceptable pose allows it. None: ``iterations`` always.
 
     Raises:
         ConfigError: Unknown ``method``.
@@ -168,6 +177,10 @@ def solve_pnp_ransac(
         return None
     obj64 = np.ascontiguousarray(obj, np.float64)
     img64 = np.ascontiguousarray(img, np.float64)
+    if min_inliers is not None:
+        iterations = gate_iterations(
+            obj.shape[0], min_inliers, confidence, iterations, 4 if method == "usac" else 5
+        )
     if method == "usac":
         params = _usac_params(
             cv2, reproj_px=reproj_px, iterations=iterations, confidence=confidence, seed=seed
@@ -195,10 +208,42 @@ def solve_pnp_ransac(
             )
         except cv2.error:
             continue
+        if not ok and (idx is None or len(idx) == 0):
+            return None  # no consensus: the other solvers' RANSAC draws the same samples
         sol = _solution(cv2, ok, rvec, tvec, idx, obj, img, k, reproj_px, flag_name)
         if sol is not None:
             return sol
     return None
+
+
+def gate_iterations(
+    n_points: int, min_inliers: int, confidence: float, iterations: int, sample_size: int = 5
+) -> int:
+    """RANSAC iterations that find, with ``confidence``, an all-inlier minimal sample
+    when ``min_inliers`` of ``n_points`` correspondences are inliers (at most
+    ``iterations``; samples drawn without replacement).
+
+    Args:
+        n_points: Correspondences.
+        min_inliers: Inliers of the least acceptable pose.
+        confidence: Probability of drawing at least one all-inlier sample, in (0, 1).
+        iterations: The cap.
+        sample_size: Minimal sample size (OpenCV's classic PnP RANSAC: 5).
+
+    Returns:
+        An iteration count in ``[1, iterations]``.
+    """
+    if n_points <= min_inliers:
+        return 1 if n_points >= sample_size else iterations
+    if min_inliers < sample_size:
+        return iterations
+    p = 1.0
+    for i in range(sample_size):
+        p *= (min_inliers - i) / (n_points - i)
+    if p >= 1.0:
+        return 1
+    need = math.ceil(math.log(1.0 - confidence) / math.log1p(-p))
+    return max(1, min(iterations, need))
 
 
 def _polish_sqpnp(

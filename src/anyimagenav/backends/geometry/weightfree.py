@@ -7,11 +7,11 @@ intrinsics and odometry pose, so the goal camera is a PnP problem:
    matches pass Lowe's ratio test and a mutual-nearest-neighbour check.
 2. Keyframe keypoints are lifted to 3-D world points with their depth
    (bilinear, rejected near depth edges) and pose.
-3. ``cv2.solvePnPRansac`` in OpenCV's USAC framework (seeded LO-RANSAC with
-   P3P samples, stopping once the inlier ratio found makes ``ransac_confidence``
-   reachable; ``ransac_method="classic"`` is the SQPnP RANSAC, falling back to
-   EPnP and the iterative solver when OpenCV's occasional SQPnP assertion
-   fires), then Levenberg-Marquardt refinement on the inliers.
+3. ``cv2.solvePnPRansac`` (SQPnP, falling back to EPnP and the iterative
+   solver when OpenCV's occasional SQPnP assertion fires), its iterations
+   capped at what finding a ``min_inliers``-inlier pose with
+   ``ransac_confidence`` needs (fewer inliers are rejected anyway), then
+   Levenberg-Marquardt refinement on the inliers.
 4. When the goal's intrinsics are unknown (a user's photo), RANSAC runs over a
    grid of horizontal fields of view, the best inlier count wins, and the
    focal length is refined jointly with the pose.
@@ -23,8 +23,9 @@ intrinsics and odometry pose, so the goal camera is a PnP problem:
    outliers (up to ``max_hypotheses``) and the photometrically best pose wins.
 6. Inlier gate (``min_inliers``, 12) and NCC gate (``min_ncc``).
 
-Everything is deterministic: RANSAC is seeded (``ransac_seed``), and the SIFT
-and match caches are keyed by pixel content, so a cache hit returns what a
+Everything is deterministic: OpenCV's classic RANSAC uses a fixed internal
+seed (USAC, ``ransac_method="usac"``, is seeded by ``ransac_seed``), and the
+SIFT and match caches are keyed by pixel content, so a cache hit returns what a
 recomputation would.
 
 Measured on synthetic textured rooms (DESIGN.md section 4): goals 0.5-3 m and
@@ -107,14 +108,19 @@ class WeightFreeGeometryConfig:
     """RANSAC inlier threshold in pixels of the goal image SIFT ran on (scaled up
     for a goal downscaled by ``max_image_side_px``)."""
     ransac_iterations: int = 1000
-    """Most RANSAC iterations (it stops earlier once ``ransac_confidence`` is reached)."""
+    """Most RANSAC iterations. It stops earlier once ``ransac_confidence`` is reached
+    for the best pose found, and never runs more than finding a pose with
+    ``min_inliers`` inliers with that confidence needs (with few matches, that is
+    a few dozen)."""
     ransac_confidence: float = 0.999
     """RANSAC confidence."""
-    ransac_method: Literal["usac", "classic"] = "usac"
-    """``"usac"``: OpenCV's USAC LO-RANSAC (P3P samples, MSAC score, local
-    optimisation; about 10x faster than ``"classic"`` on the agent's calls, with as
-    many or more inliers); ``"classic"``: OpenCV's RANSAC with SQPnP, EPnP and the
-    iterative solver as fallbacks."""
+    ransac_method: Literal["classic", "usac"] = "classic"
+    """``"classic"``: OpenCV's RANSAC with SQPnP, EPnP and the iterative solver as
+    fallbacks (fixed internal seed). ``"usac"``: OpenCV's USAC LO-RANSAC (P3P
+    samples, MSAC score, local optimisation, seeded by ``ransac_seed``), then SQPnP
+    on its inliers: about 10x faster per RANSAC, but it accepts more borderline
+    poses; in ``benchmarks/bench_agent.py`` (continuous, always verifying, 20
+    episodes) it succeeded in 16 episodes where ``"classic"`` succeeded in 18."""
     ransac_seed: int = 0
     """Seed of the USAC generator (the same seed and input give the same pose)."""
     depth_edge_ratio: float = 0.05
@@ -729,6 +735,7 @@ class WeightFreeGeometry:
                 confidence=cfg.ransac_confidence,
                 method=cfg.ransac_method,
                 seed=cfg.ransac_seed,
+                min_inliers=cfg.min_inliers,
             )
             if sub is None or sub.n_inliers < floor:
                 break
@@ -770,6 +777,7 @@ class WeightFreeGeometry:
                 confidence=cfg.ransac_confidence,
                 method=cfg.ransac_method,
                 seed=cfg.ransac_seed,
+                min_inliers=cfg.min_inliers,
             )
 
         if intrinsics is not None:
