@@ -15,12 +15,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from anyimagenav.errors import ConfigError
 from anyimagenav.types import CameraIntrinsics
 
 __all__ = [
+    "RANSAC_METHODS",
     "PnPSolution",
     "WarpSource",
     "count_inliers",
+    "gate_iterations",
     "photometric_scores",
     "refine_pose",
     "refine_pose_and_focal",
@@ -108,6 +111,31 @@ def count_inliers(
 # iterative solver are the fallbacks (DESIGN.md section 4).
 _SOLVER_ORDER = ("SOLVEPNP_SQPNP", "SOLVEPNP_EPNP", "SOLVEPNP_ITERATIVE")
 
+RANSAC_METHODS = ("usac", "classic")
+"""``solve_pnp_ransac`` methods: OpenCV's USAC framework or its classic RANSAC."""
+
+
+def _usac_params(
+    cv2: Any, *, reproj_px: float, iterations: int, confidence: float, seed: int
+) -> Any:
+    """LO-RANSAC in OpenCV's USAC framework (its ``USAC_DEFAULT``), explicitly seeded.
+
+    Uniform sampling of P3P minimal samples, MSAC scoring, inner local
+    optimisation and a least-squares polish; the iteration count adapts to the
+    best inlier ratio found (``confidence``), capped at ``iterations``.
+    """
+    params = cv2.UsacParams()
+    params.threshold = float(reproj_px)
+    params.confidence = float(confidence)
+    params.maxIterations = int(iterations)
+    params.randomGeneratorState = int(seed)
+    params.isParallel = False
+    params.sampler = cv2.SAMPLING_UNIFORM
+    params.score = cv2.SCORE_METHOD_MSAC
+    params.loMethod = cv2.LOCAL_OPTIM_INNER_LO
+    params.final_polisher = cv2.LSQ_POLISHER
+    return params
+
 
 def solve_pnp_ransac(
     cv2: Any,
@@ -118,21 +146,59 @@ def solve_pnp_ransac(
     reproj_px: float,
     iterations: int,
     confidence: float,
+    method: str = "classic",
+    seed: int = 0,
+    min_inliers: int | None = None,
 ) -> PnPSolution | None:
-    """RANSAC PnP with solver fallbacks; None when every solver fails.
+    """RANSAC PnP; None when no pose is found.
 
-    OpenCV's RANSAC draws from an internal generator with a fixed seed, so the
-    result is deterministic for the same input.
+    ``method="classic"`` (the default) is ``cv2.solvePnPRansac`` with the SQPnP
+    solver, falling back to EPnP and the iterative solver when one raises or
+    returns an unusable pose. All three draw the same EPnP minimal samples from
+    OpenCV's fixed-seed generator, so when one finds no consensus at all, the
+    others cannot either and are not run (``seed`` is unused here).
+    ``method="usac"`` runs OpenCV's USAC LO-RANSAC (P3P samples) seeded with
+    ``seed``, then SQPnP's least-squares pose on its inliers; if USAC raises,
+    the classic path runs. Both are deterministic for the same input and seed.
+
+    ``min_inliers``: a pose with fewer inliers will be rejected anyway, so the
+    iteration count is capped at what finding an all-inlier sample among
+    ``min_inliers`` inliers with ``confidence`` needs
+    (:func:`gate_iterations`); the capped run draws the same samples as the
+    uncapped one, in the same order, and stops earlier only where the inlier
+    ratio of an acceptable pose allows it. None: ``iterations`` always.
+
+    Raises:
+        ConfigError: Unknown ``method``.
     """
+    if method not in RANSAC_METHODS:
+        raise ConfigError(f"method must be one of {RANSAC_METHODS}, got {method!r}")
     if obj.shape[0] < 6:
         return None
-    obj32 = np.ascontiguousarray(obj, np.float64)
-    img32 = np.ascontiguousarray(img, np.float64)
+    obj64 = np.ascontiguousarray(obj, np.float64)
+    img64 = np.ascontiguousarray(img, np.float64)
+    if min_inliers is not None:
+        iterations = gate_iterations(
+            obj.shape[0], min_inliers, confidence, iterations, 4 if method == "usac" else 5
+        )
+    if method == "usac":
+        params = _usac_params(
+            cv2, reproj_px=reproj_px, iterations=iterations, confidence=confidence, seed=seed
+        )
+        try:
+            ok, _, rvec, tvec, idx = cv2.solvePnPRansac(
+                obj64, img64, np.array(k, np.float64), None, params=params
+            )
+        except cv2.error:
+            pass  # the classic path below
+        else:
+            sol = _solution(cv2, ok, rvec, tvec, idx, obj, img, k, reproj_px, "USAC")
+            return None if sol is None else _polish_sqpnp(cv2, obj64, img64, k, sol, reproj_px)
     for flag_name in _SOLVER_ORDER:
         try:
             ok, rvec, tvec, idx = cv2.solvePnPRansac(
-                obj32,
-                img32,
+                obj64,
+                img64,
                 k,
                 None,
                 iterationsCount=iterations,
@@ -142,14 +208,96 @@ def solve_pnp_ransac(
             )
         except cv2.error:
             continue
-        if not ok or idx is None or len(idx) < 4:
-            continue
-        if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
-            continue
-        pose = _pose_from_rt(cv2, rvec, tvec)
-        mask, mean = count_inliers(pose, obj, img, k, reproj_px)
-        return PnPSolution(pose, mask, mean, flag_name)
+        if not ok and (idx is None or len(idx) == 0):
+            return None  # no consensus: the other solvers' RANSAC draws the same samples
+        sol = _solution(cv2, ok, rvec, tvec, idx, obj, img, k, reproj_px, flag_name)
+        if sol is not None:
+            return sol
     return None
+
+
+def gate_iterations(
+    n_points: int, min_inliers: int, confidence: float, iterations: int, sample_size: int = 5
+) -> int:
+    """RANSAC iterations that find, with ``confidence``, an all-inlier minimal sample
+    when ``min_inliers`` of ``n_points`` correspondences are inliers (at most
+    ``iterations``; samples drawn without replacement).
+
+    Args:
+        n_points: Correspondences.
+        min_inliers: Inliers of the least acceptable pose.
+        confidence: Probability of drawing at least one all-inlier sample, in (0, 1).
+        iterations: The cap.
+        sample_size: Minimal sample size (OpenCV's classic PnP RANSAC: 5).
+
+    Returns:
+        An iteration count in ``[1, iterations]``.
+    """
+    if n_points <= min_inliers:
+        return 1 if n_points >= sample_size else iterations
+    if min_inliers < sample_size:
+        return iterations
+    p = 1.0
+    for i in range(sample_size):
+        p *= (min_inliers - i) / (n_points - i)
+    if p >= 1.0:
+        return 1
+    need = math.ceil(math.log(1.0 - confidence) / math.log1p(-p))
+    return max(1, min(iterations, need))
+
+
+def _polish_sqpnp(
+    cv2: Any,
+    obj: NDArray[np.float64],
+    img: NDArray[np.float64],
+    k: NDArray[np.float64],
+    sol: PnPSolution,
+    reproj_px: float,
+) -> PnPSolution:
+    """SQPnP's global least-squares pose on ``sol``'s inliers (what the classic path
+    ends with), re-scored; ``sol`` itself when SQPnP raises or keeps fewer inliers."""
+    sel = sol.inliers
+    if sel.sum() < 6:
+        return sol
+    try:
+        ok, rvec, tvec = cv2.solvePnP(
+            np.ascontiguousarray(obj[sel]),
+            np.ascontiguousarray(img[sel]),
+            k,
+            None,
+            flags=cv2.SOLVEPNP_SQPNP,
+        )
+    except cv2.error:
+        return sol
+    if not ok or not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+        return sol
+    pose = _pose_from_rt(cv2, rvec, tvec)
+    mask, mean = count_inliers(pose, obj, img, k, reproj_px)
+    if mask.sum() < sol.n_inliers:
+        return sol
+    return PnPSolution(pose, mask, mean, sol.method)
+
+
+def _solution(
+    cv2: Any,
+    ok: bool,
+    rvec: Any,
+    tvec: Any,
+    idx: Any,
+    obj: NDArray[np.float64],
+    img: NDArray[np.float64],
+    k: NDArray[np.float64],
+    reproj_px: float,
+    method: str,
+) -> PnPSolution | None:
+    """A RANSAC result as a :class:`PnPSolution` (inliers recounted), or None."""
+    if not ok or idx is None or len(idx) < 4:
+        return None
+    if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+        return None
+    pose = _pose_from_rt(cv2, rvec, tvec)
+    mask, mean = count_inliers(pose, obj, img, k, reproj_px)
+    return PnPSolution(pose, mask, mean, method)
 
 
 def refine_pose(
