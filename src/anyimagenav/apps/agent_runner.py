@@ -17,7 +17,15 @@ The run configuration (JSON) is turned into typed configs here:
   :mod:`anyimagenav.eval.sim_episodes`),
 - ``config["agent"]``: :class:`~anyimagenav.agent.AgentConfig` overrides,
 - ``config["sim"]``: :class:`~anyimagenav.sim.SimConfig` overrides,
-- ``config["rerun"]["dir"]``: write one rerun recording per episode there.
+- ``config["rerun"]["dir"]``: write one rerun recording per episode there,
+- ``config["funnel"]``: compute the ground-truth failure funnel of every episode
+  (:mod:`anyimagenav.apps.funnel`) and store it in the record's
+  ``extra["funnel"]``; the value is a dict of :class:`~anyimagenav.apps.funnel.FunnelConfig`
+  overrides (``{}`` for the defaults); absent or null: not computed.
+
+An episode record may carry its own task settings under ``"settings"`` (the
+generalization suite's per-scene camera height, Instance ImageNav's step
+budget): they are applied on top of ``config["task"]`` for that episode.
 """
 
 from __future__ import annotations
@@ -32,19 +40,22 @@ from typing import Any
 
 from anyimagenav.actions import AgentAction
 from anyimagenav.agent import AgentConfig, AnyImageNavAgent, action_to_str
+from anyimagenav.apps.funnel import FunnelConfig, PoseLog, episode_funnel
+from anyimagenav.errors import ConfigError
 from anyimagenav.eval.episode import ExplainedAgent, run_episode
 from anyimagenav.eval.overrides import apply_overrides
 from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS, episode_from_record
 from anyimagenav.exploration import FrontierScorerConfig
 from anyimagenav.mapping.relevance import RelevanceGateConfig, RelevanceMapConfig
 from anyimagenav.sim import MeshSimulator, Scene, SimConfig, Simulator, scene_from_ref
+from anyimagenav.sim.raycast import RaycastRenderer
 from anyimagenav.types import Observation
 from anyimagenav.viz.bev import render_bev
 from anyimagenav.viz.frames import agent_bev_layers, state_lines
 from anyimagenav.viz.recorder import RecordingSimulator
 from anyimagenav.viz.rerun_log import RerunLogger
 
-__all__ = ["AgentEpisodeRunner", "build_configs"]
+__all__ = ["AgentEpisodeRunner", "build_configs", "episode_config"]
 
 _SCENE_CACHE_SIZE = 2
 
@@ -93,6 +104,34 @@ def build_configs(config: Mapping[str, Any]) -> tuple[AgentConfig, SimConfig, di
     return agent_cfg, sim_cfg, task
 
 
+def episode_config(config: Mapping[str, Any], episode: Mapping[str, Any]) -> dict[str, Any]:
+    """The run configuration for one episode: its own ``"settings"`` over ``config["task"]``.
+
+    The ``sensor`` dict is merged key by key; other keys replace the run's.
+
+    Raises:
+        ConfigError: The record's ``"settings"`` (or its ``sensor``) is not a dict.
+    """
+    own = episode.get("settings")
+    if own is None:
+        return dict(config)
+    if not isinstance(own, Mapping):
+        raise ConfigError(
+            f"episode {episode.get('episode_id')!r}: 'settings' must be a dict, got {own!r}"
+        )
+    task = dict(config.get("task") or {})
+    for key, value in own.items():
+        if key == "sensor":
+            if not isinstance(value, Mapping):
+                raise ConfigError(
+                    f"episode {episode.get('episode_id')!r}: settings.sensor must be a dict"
+                )
+            task["sensor"] = {**dict(task.get("sensor") or {}), **dict(value)}
+        else:
+            task[key] = value
+    return {**dict(config), "task": task}
+
+
 def _finite_or_none(v: Any) -> Any:
     if isinstance(v, float) and not math.isfinite(v):
         return None
@@ -117,6 +156,7 @@ class AgentEpisodeRunner:
         """
         agent_cfg, _, _ = build_configs(config)
         AnyImageNavAgent(agent_cfg)
+        _funnel_config(config)
         if (config.get("rerun") or {}).get("dir"):
             from anyimagenav._optional import require
 
@@ -139,6 +179,7 @@ class AgentEpisodeRunner:
         """Run one episode and return its result fields."""
         from anyimagenav.agent import AnyImageNavAgent
 
+        config = episode_config(config, episode)
         agent_cfg, sim_cfg, task = build_configs(config)
         ep = episode_from_record(episode)
         scene = self._scene(episode["episode"]["scene"])
@@ -151,6 +192,10 @@ class AgentEpisodeRunner:
         rerun_dir = (config.get("rerun") or {}).get("dir")
         if rerun_dir:
             sim, logger = _with_rerun(sim, agent, Path(rerun_dir) / f"{ep.episode_id}.rrd")
+        funnel_cfg = _funnel_config(config)
+        pose_log: PoseLog | None = None
+        if funnel_cfg is not None:
+            sim = pose_log = PoseLog(sim)
         try:
             result = run_episode(
                 sim,
@@ -168,6 +213,18 @@ class AgentEpisodeRunner:
         metrics = {k: _finite_or_none(v) for k, v in rec.pop("metrics").items()}
         metrics["geodesic_distance_m"] = _finite_or_none(rec.pop("geodesic_distance_m", None))
         rec.pop("difficulty", None)
+        if pose_log is not None and funnel_cfg is not None:
+            rec["funnel"] = episode_funnel(
+                agent,
+                pose_log.poses,
+                RaycastRenderer(scene, nthreads=self._sim_threads),
+                pose_log.goal_image(),
+                sim_cfg.sensor.intrinsics,
+                success=result.success,
+                success_distance_m=result.success_distance_m,
+                final_estimate_error_m=result.estimate_error_m,
+                config=funnel_cfg,
+            )
         return {
             "metrics": metrics,
             "failure": rec.pop("failure"),
@@ -175,6 +232,17 @@ class AgentEpisodeRunner:
             "steps": rec.pop("steps"),
             "extra": {k: _finite_or_none(v) for k, v in rec.items()},
         }
+
+
+def _funnel_config(config: Mapping[str, Any]) -> FunnelConfig | None:
+    spec = config.get("funnel")
+    if spec is None or spec is False:
+        return None
+    if spec is True:
+        return FunnelConfig()
+    if not isinstance(spec, Mapping):
+        raise ConfigError(f"config['funnel'] must be a dict of FunnelConfig fields, got {spec!r}")
+    return apply_overrides(FunnelConfig(), dict(spec), prefix="funnel")
 
 
 def _with_rerun(

@@ -52,6 +52,8 @@ def generate_episodes(
     instance_goal_size: tuple[int, int] = (512, 512),
     settings: TaskSettings | None = None,
     max_tries: int = 400,
+    instance_hfov_range_deg: tuple[float, float] = (60.0, 120.0),
+    instance_height_range_m: tuple[float, float] = (0.8, 1.5),
 ) -> list[ImageNavEpisode]:
     """Sample episodes in ``scene``, cycling through ``difficulties``.
 
@@ -73,12 +75,17 @@ def generate_episodes(
         instance_goal_size: (width, height) of Instance ImageNav goal photos.
         settings: Task settings stored with each episode (default: the paper's for ``task``).
         max_tries: Goal samples tried per episode before giving up.
+        instance_hfov_range_deg: Range the Instance ImageNav goal camera's horizontal
+            field of view is drawn from (uniform, degrees; HM3D's 60-120 by default).
+        instance_height_range_m: Range its height above the floor is drawn from
+            (uniform, metres; 0.8-1.5 by default). ImageNav goal cameras are the
+            agent's own (``sim_config.sensor``: vary its ``height_m`` / ``hfov_deg``).
 
     Returns:
         ``count`` episodes.
 
     Raises:
-        ConfigError: Unknown task or difficulty, bad count.
+        ConfigError: Unknown task or difficulty, bad count, bad instance camera ranges.
         DegenerateInputError: The scene cannot host such an episode (too small,
             no objects for Instance ImageNav).
     """
@@ -102,7 +109,10 @@ def generate_episodes(
     renderer = RaycastRenderer(scene)
     rng = np.random.default_rng([int(seed), 0x1A9E])
     out: list[ImageNavEpisode] = []
-    inst = _InstanceCamera()
+    inst = _InstanceCamera(
+        hfov_range_deg=_range("instance_hfov_range_deg", instance_hfov_range_deg, 10.0, 170.0),
+        height_range_m=_range("instance_height_range_m", instance_height_range_m, 0.1, 3.0),
+    )
     for k in range(count):
         diff = diffs[k % len(diffs)]
         lo, hi = DIFFICULTY_RANGES_M[diff]
@@ -155,6 +165,17 @@ def generate_episodes(
             )
         out.append(made)
     return out
+
+
+def _range(name: str, value: Any, lo: float, hi: float) -> tuple[float, float]:
+    """``value`` as a float pair with ``lo <= a <= b <= hi``."""
+    try:
+        a, b = (float(v) for v in value)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{name} must be a pair of numbers, got {value!r}") from exc
+    if not (math.isfinite(a) and math.isfinite(b) and lo <= a <= b <= hi):
+        raise ConfigError(f"{name} must satisfy {lo} <= low <= high <= {hi}, got {value!r}")
+    return a, b
 
 
 def _imagenav_goal(

@@ -68,6 +68,15 @@ class ProceduralSceneConfig:
     """Require every room to be reachable (needs open3d); retries with derived seeds."""
     max_attempts: int = 20
     """Layouts tried before giving up."""
+    palette_seed: int | None = None
+    """Appearance variant: None draws the wall, floor, furniture and ceiling textures
+    from the layout's random stream (the original scenes); an integer draws them from
+    their own stream seeded with ``(seed, palette_seed)``, so the same layout gets
+    other colours and patterns (the layout, furniture and posters are unchanged)."""
+    wall_tile_m: float = 1.0
+    """Metres of wall per texture tile (the period of a repeating wall pattern)."""
+    floor_tile_m: float = 1.5
+    """Metres of floor per texture tile."""
 
     def __post_init__(self) -> None:
         for name in ("width_range_m", "depth_range_m"):
@@ -102,6 +111,19 @@ class ProceduralSceneConfig:
                 )
         if not 1 <= self.max_attempts <= 1000:
             raise ConfigError("ProceduralSceneConfig.max_attempts must be in [1, 1000]")
+        if self.palette_seed is not None and not (
+            isinstance(self.palette_seed, int)
+            and not isinstance(self.palette_seed, bool)
+            and self.palette_seed >= 0
+        ):
+            raise ConfigError(
+                "ProceduralSceneConfig.palette_seed must be None or a non-negative integer, "
+                f"got {self.palette_seed!r}"
+            )
+        for name in ("wall_tile_m", "floor_tile_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.1 <= v <= 10.0):
+                raise ConfigError(f"ProceduralSceneConfig.{name} must be in [0.1, 10] m, got {v!r}")
 
     def non_defaults(self) -> dict[str, Any]:
         """Fields that differ from the defaults (what a :class:`SceneRef` stores)."""
@@ -213,7 +235,7 @@ class ProceduralScene(Scene):
         last_reason = ""
         for attempt in range(cfg.max_attempts):
             rng = np.random.default_rng([self.seed, attempt, 0xA11])
-            built = _generate(rng, cfg, photos)
+            built = _generate(rng, cfg, photos, (self.seed, attempt))
             super().__init__(
                 vertices=built.vertices,
                 triangles=built.triangles,
@@ -257,6 +279,7 @@ def _generate(
     rng: np.random.Generator,
     cfg: ProceduralSceneConfig,
     photos: tx.PhotoSource | None,
+    seed_attempt: tuple[int, int] = (0, 0),
 ) -> Scene:
     width = rng.uniform(*cfg.width_range_m)
     depth = rng.uniform(*cfg.depth_range_m)
@@ -328,7 +351,11 @@ def _generate(
 
     mb = MeshBuilder()
     ts = cfg.texture_size
-    trng = np.random.default_rng(rng.integers(0, 2**63))
+    texture_seed = rng.integers(0, 2**63)  # drawn always: the layout stream stays the same
+    if cfg.palette_seed is None:
+        trng = np.random.default_rng(texture_seed)
+    else:
+        trng = np.random.default_rng([seed_attempt[0], seed_attempt[1], cfg.palette_seed, 0x7E7])
     wall_tex = [
         mb.add_texture(tx.noise_texture(ts, trng, trng.uniform(0.55, 0.95, 3))),
         mb.add_texture(tx.brick_texture(ts, trng)),
@@ -391,11 +418,11 @@ def _generate(
                 z0,
                 z1,
                 right_t,
-                1.0,
+                cfg.wall_tile_m,
                 side_textures=[right_t, right_t, left_t, left_t],
             )
     for k, r in enumerate(rooms):
-        mb.add_polygon(r, 0.0, room_floor[k], 1.5)
+        mb.add_polygon(r, 0.0, room_floor[k], cfg.floor_tile_m)
     mb.add_polygon(outline[::-1], h, ceil_tex, 2.0)
 
     doors = [

@@ -1,0 +1,177 @@
+"""The generalization benchmark: the suite's dev or test split, with intervals and the funnel.
+
+Runs the reference agent (the default episode runner,
+``anyimagenav.apps.agent_runner:AgentEpisodeRunner``) on one split of the
+generalization suite (:mod:`anyimagenav.eval.suites`: 12 procedural scenes per
+split with varied textures, furniture density and camera height; ImageNav and
+Instance ImageNav, easy / medium / hard) through
+:func:`anyimagenav.eval.harness.evaluate` with the process executor, so
+``--out`` gets ``results.jsonl``, ``summary.json`` and ``run.json`` and
+``--resume`` continues a run. Every episode's ground-truth failure funnel is
+stored in its record (``extra["funnel"]``).
+
+Prints SR, SPL, mean and median eps_pos / eps_head and geometry calls per
+episode with 95 % bootstrap intervals over episodes (2,000 seeded resamples),
+per task and difficulty, then the funnel per task and, last, one JSON object::
+
+    python benchmarks/bench_generalization.py --split dev --mode continuous \
+        --config weightfree --workers 2 --out gen-dev-cont
+
+The test split is for final reporting only: never tune on it. ``--scenes N``
+runs the first N scenes of the split (a documented subset); ``--generate-only``
+checks that the split generates and prints its composition without running it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from anyimagenav.eval.bootstrap import ci_summary
+from anyimagenav.eval.funnel import FUNNEL_STAGES, aggregate_funnel
+from anyimagenav.eval.harness import RESULTS_FILE, evaluate
+from anyimagenav.eval.presets import resolve_config
+from anyimagenav.eval.records import latest_by_id, read_results
+from anyimagenav.eval.suites import SPLITS, SUITE_VERSION, generalization_suite
+
+RESAMPLES = 2000
+"""Bootstrap resamples per statistic."""
+
+
+def _fmt(ci: list[float], digits: int) -> str:
+    est, lo, hi = ci
+    if not math.isfinite(est):
+        return "-"
+    return f"{est:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def _table(summary: dict[str, dict[str, Any]]) -> list[str]:
+    lines = [
+        "| group | n | SR | SPL | eps_pos mean (m) | eps_pos median (m) | eps_head mean (deg) "
+        "| eps_head median (deg) | geometry calls |",
+        "|---|---:|---|---|---|---|---|---|---|",
+    ]
+    rank = {"easy": 0, "medium": 1, "hard": 2}
+
+    def key(g: str) -> tuple[bool, str, int, int]:
+        parts = g.split("/")
+        return (g == "all", parts[0], len(parts), rank.get(parts[-1], 3))
+
+    order = sorted(summary, key=key)
+    for g in order:
+        e = summary[g]
+        err = f" ({e['n_errors']} errors)" if e["n_errors"] else ""
+        lines.append(
+            f"| {g}{err} | {e['n']} | {_fmt(e['success']['mean'], 2)} | {_fmt(e['spl']['mean'], 2)} "
+            f"| {_fmt(e['eps_pos_m']['mean'], 2)} | {_fmt(e['eps_pos_m']['median'], 3)} "
+            f"| {_fmt(e['eps_head_deg']['mean'], 1)} | {_fmt(e['eps_head_deg']['median'], 2)} "
+            f"| {_fmt(e['geometry_calls']['mean'], 1)} |"
+        )
+    return lines
+
+
+def _funnel_table(funnel: dict[str, dict[str, Any]]) -> list[str]:
+    head = " | ".join(s.replace("_", " ") for s in FUNNEL_STAGES)
+    lines = [
+        f"| group | episodes | failed | {head} | wrong pose accepted | stopped on a wrong pose, by check |",
+        "|---|---:|---:|" + "---:|" * len(FUNNEL_STAGES) + "---:|---|",
+    ]
+    for g in sorted(funnel, key=lambda k: (k == "all", k)):
+        f = funnel[g]
+        stages = " | ".join(str(f["stages"][s]) for s in FUNNEL_STAGES)
+        by = ", ".join(f"{k} {v}" for k, v in sorted(f["stopped_wrong_by"].items())) or "-"
+        lines.append(
+            f"| {g} | {f['n']} | {f['n_failed']} | {stages} | {f['wrong_accepted']} | {by} |"
+        )
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--split", choices=sorted(SPLITS), required=True)
+    ap.add_argument("--mode", choices=("continuous", "discrete"), required=True)
+    ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    ap.add_argument(
+        "--config", default=None, help="preset name or JSON (default: the library defaults)"
+    )
+    ap.add_argument("--out", type=Path, help="run directory (results.jsonl, summary.json)")
+    ap.add_argument("--resume", action="store_true", help="continue the run in --out")
+    ap.add_argument("--scenes", type=int, default=None, help="only the first N scenes")
+    ap.add_argument("--seed", type=int, default=0, help="base seed of the run (default 0)")
+    ap.add_argument("--episode-timeout", type=float, default=None, help="seconds per episode")
+    ap.add_argument(
+        "--generate-only", action="store_true", help="generate the split, print it, run nothing"
+    )
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    eset = generalization_suite(args.split, scenes=args.scenes)
+    comp = Counter((r["task"], r["difficulty"]) for r in eset.records)
+    n_scenes = len({r["scene_id"] for r in eset.records})
+    mix = ", ".join(f"{t} {d} {n}" for (t, d), n in sorted(comp.items()))
+    print(
+        f"generalization suite v{SUITE_VERSION}, {args.split} split: {len(eset.records)} episodes "
+        f"on {n_scenes} scenes ({mix}); generated in {time.perf_counter() - t0:.1f} s"
+    )
+    if args.generate_only:
+        ids = [r["episode_id"] for r in eset.records]
+        print(json.dumps({"split": args.split, "episodes": len(ids), "scenes": n_scenes,
+                          "unique_ids": len(set(ids)) == len(ids)}))  # fmt: skip
+        return
+    if args.out is None:
+        ap.error("--out is required unless --generate-only")
+    config = resolve_config(args.config)
+    config["task"] = {**eset.settings, **dict(config.get("task") or {}), "action_space": args.mode}
+    config["funnel"] = dict(config.get("funnel") or {})
+    os.environ.setdefault("ANYIMAGENAV_SIM_THREADS", "1")
+    t1 = time.perf_counter()
+    evaluate(
+        eset.records, args.out, config=config, base_seed=args.seed, executor="process",
+        workers=args.workers, resume=args.resume, episode_timeout_s=args.episode_timeout,
+    )  # fmt: skip
+    wall = time.perf_counter() - t1
+    latest = latest_by_id(read_results(args.out / RESULTS_FILE))
+    recs = [latest[r["episode_id"]] for r in eset.records if r["episode_id"] in latest]
+    summary = ci_summary(recs, by=("task", "difficulty"), n_resamples=RESAMPLES, seed=0)
+    funnel = aggregate_funnel(recs, by="task")
+    funnel.update(aggregate_funnel(recs))
+    print(
+        f"\n{args.mode} actions, config {args.config or 'default'}, {len(recs)} episodes, "
+        f"{wall:.0f} s wall with {args.workers} workers; 95 % bootstrap intervals over episodes "
+        f"({RESAMPLES} resamples)"
+    )
+    print("\n".join(_table(summary)))
+    print("\nfailure funnel (ground truth; a failed episode counts at the first stage it missed)")
+    print("\n".join(_funnel_table(funnel)))
+    out = {
+        "split": args.split,
+        "mode": args.mode,
+        "config": args.config,
+        "suite_version": SUITE_VERSION,
+        "n_episodes": len(recs),
+        "wall_s": round(wall, 1),
+        "summary": {
+            g: {
+                "n": e["n"],
+                "n_errors": e["n_errors"],
+                **{
+                    f"{m}_{s}": [round(v, 4) for v in e[m][s]]
+                    for m in ("success", "spl", "eps_pos_m", "eps_head_deg", "geometry_calls")
+                    for s in ("mean", "median")
+                    if not (m in ("success", "spl") and s == "median")
+                },
+            }
+            for g, e in summary.items()
+        },
+        "funnel": funnel,
+    }
+    print(json.dumps(out, allow_nan=True))
+
+
+if __name__ == "__main__":
+    main()

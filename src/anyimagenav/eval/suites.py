@@ -1,0 +1,181 @@
+"""The generalization suite: seeded procedural scenes and episodes, split by scene.
+
+The one definition of the suite that ``benchmarks/bench_generalization.py`` runs
+(``docs/results.md``, "How the generalization suite is made"). Twelve scenes per
+split, five episodes per scene (three ImageNav: easy, medium, hard; two Instance
+ImageNav, their difficulties rotating from scene to scene), so each split holds
+60 episodes (36 ImageNav, 12 per difficulty; 24 Instance ImageNav, 8 per
+difficulty) and the suite 120 over 24 scenes.
+
+Every scene varies in appearance and camera, drawn from its seed alone
+(:func:`scene_variant`): its own texture palette
+(``ProceduralSceneConfig.palette_seed``), the wall and floor texture periods
+(0.5-2.0 m and 0.8-2.5 m per tile), the furniture density (0-1, 1-3, 2-4 or
+3-5 pieces per room, cycling with the scene's index) and the agent camera's height (0.6-1.5 m; ImageNav goal photos
+come from that camera). Instance ImageNav goal photos (640 x 480) have their own
+camera: hfov 60-120 deg and height 0.8-1.5 m per episode.
+
+The development split (scene seeds :data:`DEV_SCENE_SEEDS`) is the one to look
+at while improving the agent; the test split (:data:`TEST_SCENE_SEEDS`) is only
+ever evaluated, for reporting. Changing anything here changes the suite: bump
+:data:`SUITE_VERSION`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from anyimagenav.errors import ConfigError
+from anyimagenav.eval.episode_set import EpisodeSet
+from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS, episode_record
+
+__all__ = [
+    "DEV_SCENE_SEEDS",
+    "SPLITS",
+    "SUITE_VERSION",
+    "TEST_SCENE_SEEDS",
+    "SceneVariant",
+    "generalization_suite",
+    "scene_variant",
+]
+
+SUITE_VERSION = 1
+"""Bumped whenever the scenes, episodes or settings of the suite change."""
+
+DEV_SCENE_SEEDS: tuple[int, ...] = tuple(range(1000, 1012))
+"""Scene seeds of the development split (tune on these)."""
+TEST_SCENE_SEEDS: tuple[int, ...] = tuple(range(2000, 2012))
+"""Scene seeds of the test split (evaluate only, never tune)."""
+SPLITS: dict[str, tuple[int, ...]] = {"dev": DEV_SCENE_SEEDS, "test": TEST_SCENE_SEEDS}
+"""Split name -> scene seeds."""
+
+_DIFFICULTIES = ("easy", "medium", "hard")
+_DENSITIES: tuple[tuple[int, int], ...] = ((0, 1), (1, 3), (2, 4), (3, 5))
+_INSTANCE_GOAL_SIZE = (640, 480)
+_SENSOR = {"width": 256, "height": 256, "hfov_deg": 90.0}
+
+
+@dataclass(frozen=True, slots=True)
+class SceneVariant:
+    """One scene of the suite and what varies in it (all drawn from ``seed``)."""
+
+    seed: int
+    """Scene seed (layout, posters; episode sampling uses it too)."""
+    palette_seed: int
+    """``ProceduralSceneConfig.palette_seed``: the scene's textures."""
+    wall_tile_m: float
+    """Metres of wall per texture tile."""
+    floor_tile_m: float
+    """Metres of floor per texture tile."""
+    furniture_per_room: tuple[int, int]
+    """Furniture pieces per room (inclusive range)."""
+    camera_height_m: float
+    """Agent camera height above the floor (ImageNav goal photos share it)."""
+    instance_difficulties: tuple[str, str]
+    """Difficulties of the scene's two Instance ImageNav episodes."""
+
+    def scene_params(self) -> dict[str, Any]:
+        """The :class:`~anyimagenav.sim.ProceduralSceneConfig` fields it sets."""
+        return {
+            "palette_seed": self.palette_seed,
+            "wall_tile_m": self.wall_tile_m,
+            "floor_tile_m": self.floor_tile_m,
+            "furniture_per_room": self.furniture_per_room,
+        }
+
+
+def scene_variant(seed: int, index: int) -> SceneVariant:
+    """The variant of the ``index``-th scene of a split, whose seed is ``seed``.
+
+    The palette, tile sizes and camera height are drawn from ``seed``; the furniture
+    density and the Instance ImageNav difficulties cycle with ``index``, so every
+    split holds each of them equally often.
+
+    Raises:
+        ConfigError: A negative seed or index.
+    """
+    if seed < 0 or index < 0:
+        raise ConfigError(f"scene_variant: seed and index must be >= 0, got {seed}, {index}")
+    rng = np.random.default_rng([int(seed), 0x6E7])
+    k = index % 3
+    return SceneVariant(
+        seed=int(seed),
+        palette_seed=int(rng.integers(1, 1_000_000)),
+        wall_tile_m=round(float(rng.uniform(0.5, 2.0)), 2),
+        floor_tile_m=round(float(rng.uniform(0.8, 2.5)), 2),
+        furniture_per_room=_DENSITIES[index % len(_DENSITIES)],
+        camera_height_m=round(float(rng.uniform(0.6, 1.5)), 2),
+        instance_difficulties=(_DIFFICULTIES[k], _DIFFICULTIES[(k + 1) % 3]),
+    )
+
+
+def _settings(task: str, camera_height_m: float) -> dict[str, Any]:
+    return {
+        "task": task,
+        "sensor": {**_SENSOR, "height_m": camera_height_m},
+        "success_distance_m": 1.0,
+        "max_steps": 1000 if task == "instance_imagenav" else 500,
+    }
+
+
+def generalization_suite(split: str, *, scenes: int | None = None) -> EpisodeSet:
+    """Generate the episodes of one split (deterministic; takes a few seconds per scene).
+
+    Each record carries its own task settings under ``"settings"`` (task, sensor
+    with the scene's camera height, success radius, step budget), which the
+    default episode runner applies on top of the run's ``task`` settings.
+
+    Args:
+        split: ``"dev"`` or ``"test"``.
+        scenes: Only the first ``scenes`` scenes of the split (a documented subset).
+
+    Returns:
+        The episode set; its ``settings`` are the run-level defaults (the action
+        space is the caller's to set).
+
+    Raises:
+        ConfigError: Unknown split or bad ``scenes``.
+        DegenerateInputError: A scene cannot host its episodes (the suite is broken).
+    """
+    from anyimagenav.sim import (
+        ProceduralScene,
+        ProceduralSceneConfig,
+        SensorConfig,
+        SimConfig,
+        TaskSettings,
+        generate_episodes,
+    )
+
+    if split not in SPLITS:
+        raise ConfigError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
+    seeds = SPLITS[split]
+    if scenes is not None:
+        if not (isinstance(scenes, int) and 1 <= scenes <= len(seeds)):
+            raise ConfigError(f"scenes must be in [1, {len(seeds)}], got {scenes!r}")
+        seeds = seeds[:scenes]
+    records: list[dict[str, Any]] = []
+    for index, seed in enumerate(seeds):
+        var = scene_variant(seed, index)
+        scene = ProceduralScene(seed, ProceduralSceneConfig.from_params(var.scene_params()))
+        sensor = SensorConfig(**_SENSOR, height_m=var.camera_height_m)  # type: ignore[arg-type]
+        sim_cfg = SimConfig(sensor=sensor)
+        for task, diffs in (
+            ("imagenav", _DIFFICULTIES),
+            ("instance_imagenav", var.instance_difficulties),
+        ):
+            s = _settings(task, var.camera_height_m)
+            eps = generate_episodes(
+                scene, task, len(diffs), seed=seed, difficulties=diffs, sim_config=sim_cfg,
+                instance_goal_size=_INSTANCE_GOAL_SIZE,
+                settings=TaskSettings(task=task, success_distance_m=1.0, max_steps=s["max_steps"]),
+            )  # fmt: skip
+            for ep in eps:
+                rec = episode_record(ep)
+                rec["settings"] = s
+                rec["suite"] = {"split": split, "version": SUITE_VERSION, "scene_index": index}
+                records.append(rec)
+    settings = {**DEFAULT_SETTINGS, "sensor": {**_SENSOR, "height_m": 0.88}}
+    return EpisodeSet(records, settings, f"generalization-{split}-v{SUITE_VERSION}")
