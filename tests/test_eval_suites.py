@@ -1,0 +1,95 @@
+"""The generalization suite's definition (eval/suites.py): split, variants, pinned episodes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import Counter
+
+import pytest
+
+from anyimagenav.errors import ConfigError
+from anyimagenav.eval.suites import (
+    DEV_SCENE_SEEDS,
+    SPLITS,
+    SUITE_VERSION,
+    TEST_SCENE_SEEDS,
+    generalization_suite,
+    scene_variant,
+)
+
+pytest.importorskip("open3d")
+
+
+def test_splits_are_disjoint_and_large_enough():
+    assert set(SPLITS) == {"dev", "test"}
+    assert not set(DEV_SCENE_SEEDS) & set(TEST_SCENE_SEEDS)
+    assert len(DEV_SCENE_SEEDS) + len(TEST_SCENE_SEEDS) >= 20
+    # Not the scenes the agent was developed on before the suite (seeds 0-4).
+    assert min(DEV_SCENE_SEEDS + TEST_SCENE_SEEDS) > 4
+
+
+def test_scene_variant_is_pinned_and_in_range():
+    v = scene_variant(1000, 0)
+    assert (v.palette_seed, v.wall_tile_m, v.floor_tile_m, v.camera_height_m) == (
+        223048, 0.81, 2.46, 1.16,
+    )  # fmt: skip
+    assert v.furniture_per_room == (0, 1) and v.instance_difficulties == ("easy", "medium")
+    for split in SPLITS.values():
+        vs = [scene_variant(s, i) for i, s in enumerate(split)]
+        assert all(0.5 <= x.wall_tile_m <= 2.0 and 0.8 <= x.floor_tile_m <= 2.5 for x in vs)
+        assert all(0.6 <= x.camera_height_m <= 1.5 for x in vs)
+        assert Counter(x.furniture_per_room for x in vs) == {
+            (0, 1): 3, (1, 3): 3, (2, 4): 3, (3, 5): 3,
+        }  # fmt: skip
+        assert len({x.palette_seed for x in vs}) == len(vs)
+    with pytest.raises(ConfigError):
+        scene_variant(-1, 0)
+
+
+def test_first_dev_scene_episodes_are_pinned():
+    es = generalization_suite("dev", scenes=1)
+    assert [r["episode_id"] for r in es.records] == [
+        "procedural-1000-imagenav-s1000-00000",
+        "procedural-1000-imagenav-s1000-00001",
+        "procedural-1000-imagenav-s1000-00002",
+        "procedural-1000-instance_imagenav-s1000-00000",
+        "procedural-1000-instance_imagenav-s1000-00001",
+    ]
+    data = json.dumps([r["episode"] for r in es.records], sort_keys=True)
+    assert hashlib.sha256(data.encode()).hexdigest()[:16] == "0e5f3f170eb804c9"
+    assert SUITE_VERSION == 1  # bump it (and the digest) whenever the suite changes
+    inst = es.records[3]
+    assert inst["settings"] == {
+        "task": "instance_imagenav",
+        "sensor": {"width": 256, "height": 256, "hfov_deg": 90.0, "height_m": 1.16},
+        "success_distance_m": 1.0,
+        "max_steps": 1000,
+    }
+    assert es.records[0]["settings"]["max_steps"] == 500
+    assert inst["episode"]["goal_camera"]["width"] == 640
+    assert inst["episode"]["scene"]["params"]["palette_seed"] == 223048
+
+
+def test_bad_arguments():
+    with pytest.raises(ConfigError, match="split"):
+        generalization_suite("train")
+    with pytest.raises(ConfigError, match="scenes"):
+        generalization_suite("dev", scenes=13)
+
+
+@pytest.mark.slow
+def test_both_splits_generate_with_the_documented_composition():
+    total = 0
+    for split in SPLITS:
+        es = generalization_suite(split)
+        comp = Counter((r["task"], r["difficulty"]) for r in es.records)
+        assert comp == {
+            ("imagenav", "easy"): 12, ("imagenav", "medium"): 12, ("imagenav", "hard"): 12,
+            ("instance_imagenav", "easy"): 8, ("instance_imagenav", "medium"): 8,
+            ("instance_imagenav", "hard"): 8,
+        }  # fmt: skip
+        assert len({r["scene_id"] for r in es.records}) == 12
+        assert len({r["episode_id"] for r in es.records}) == 60
+        total += len(es.records)
+    assert total >= 100
