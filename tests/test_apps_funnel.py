@@ -109,6 +109,21 @@ def test_adapter_reads_windows_estimates_arrival_checks_and_stop_checks():
     assert [e.arrival for e in acc.events] == [False, False, True]
     assert acc.events[1].estimate_xy == (2.0, 0.0) and acc.events[2].estimate_xy is None
     assert acc.stopped and acc.stop_checks == ["photometric", "registration"]
+    assert acc.arrival_checks == [(4, True)] and acc.unconfirmed_why is None
+
+
+def test_adapter_counts_photometric_rejections_and_says_why_a_stop_was_unconfirmed():
+    fail = (
+        "estimate dropped: arrival check failed (the view here matches the goal photo with "
+        "NCC 0.20 < 0.9)"
+    )
+    trace = [_rec(1, [E])]
+    trace += [_rec(k, [A, H], events=[fail]) for k in (2, 3, 4)]
+    trace += [_rec(5, [A, H, NavState.STOP], action="STOP")]
+    acc = _verification_events(fake_agent(trace))
+    assert acc.events == []  # photometric rejections call no backend
+    assert acc.arrival_checks == [(1, False), (2, False), (3, False)]
+    assert acc.stop_checks == [] and acc.unconfirmed_why == "max_confirmations (3) used up"
 
 
 def test_episode_funnel_of_a_wrong_acceptance():
@@ -131,6 +146,7 @@ def test_episode_funnel_of_a_wrong_acceptance():
     assert f["wrong_estimate"] and not f["correct_estimate"]
     assert f["estimates"][0]["error_m"] == 3.0 and f["estimates"][0]["agent_to_goal_m"] == 1.3
     assert f["stopped_on_wrong_estimate"] and f["stop_checks"] == []
+    assert f["stop_unconfirmed_why"] == "aligned" and f["n_arrival_checks"] == 0
     assert f["stage"] == "never_seen"
 
 

@@ -7,11 +7,12 @@ import pytest
 from anyimagenav.eval.funnel import FUNNEL_STAGES, aggregate_funnel, funnel_stage
 
 
-def _fields(seen=True, on_goal=2, correct=False, wrong=False, stopped_wrong=False, checks=None):
+def _fields(seen=True, on_goal=2, correct=False, wrong=False, stopped_wrong=False, checks=None,
+            why=None):  # fmt: skip
     return {
         "seen": seen, "n_verifications_on_goal": on_goal, "correct_estimate": correct,
         "wrong_estimate": wrong, "stopped_on_wrong_estimate": stopped_wrong,
-        "stop_checks": checks,
+        "stop_checks": checks, "stop_unconfirmed_why": why,
     }  # fmt: skip
 
 
@@ -47,7 +48,7 @@ def test_aggregate_counts_stages_checks_and_groups():
         _rec("e", "imagenav", False,
              _fields(wrong=True, stopped_wrong=True, checks=["registration", "photometric"])),
         _rec("f", "instance_imagenav", False,
-             _fields(seen=False, wrong=True, stopped_wrong=True, checks=[])),
+             _fields(seen=False, wrong=True, stopped_wrong=True, checks=[], why="budget")),
         _rec("g", "instance_imagenav", False, _fields(correct=True)),
         _rec("h", "instance_imagenav", False, _fields(), status="error"),
         {"episode_id": "i", "status": "ok", "task": "imagenav", "metrics": {"success": 0.0}},
@@ -63,7 +64,7 @@ def test_aggregate_counts_stages_checks_and_groups():
         "seen": 3, "verified_on_goal": 2, "localized": 2, "localized_correct": 1,
     }  # fmt: skip
     assert all_["wrong_accepted"] == 2
-    assert all_["stopped_wrong_by"] == {"photometric+registration": 1, "unconfirmed": 1}
+    assert all_["stopped_wrong_by"] == {"photometric+registration": 1, "unconfirmed (budget)": 1}
     assert all_["seen_success"] == 1
     by = aggregate_funnel(recs, by="task")
     assert sorted(by) == ["imagenav", "instance_imagenav"]

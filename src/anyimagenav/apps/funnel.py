@@ -149,10 +149,16 @@ class VerificationEvent:
     """Its heading."""
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class _AgentAccount:
     events: list[VerificationEvent] = field(default_factory=list)
+    """Every verification, in step order."""
+    arrival_checks: list[tuple[int, bool]] = field(default_factory=list)
+    """``(step, passed)`` of every arrival check (photometric or registration)."""
     stop_checks: list[str] = field(default_factory=list)
+    """The arrival checks the final STOP passed (``"photometric"``, ``"registration"``)."""
+    unconfirmed_why: str | None = None
+    """Why the STOP ran no arrival check, when it ran none."""
     stopped: bool = False
     stop_reason: str = ""
 
@@ -164,14 +170,13 @@ def _verification_events(agent: Any) -> _AgentAccount:
     (:class:`anyimagenav.agent.trace.StepRecord`, one record per ``act`` call): the
     short window at a step is the ``keyframes.short_m`` newest frames (every
     observation enters the memory), an arrival check is a verification after
-    ``ALIGN_HEADING`` in the same step, and the checks passed at STOP are read from
-    that step's notes. Repoint this function when the agent's structure changes.
+    ``ALIGN_HEADING`` in the same step, and arrival checks (photometric ones call no
+    backend) and the checks passed at STOP are read from the steps' notes. Repoint this function when the agent's structure changes.
     """
     from anyimagenav.agent.trace import NavState
 
     m = int(agent.config.keyframes.short_m)
     out = _AgentAccount(stop_reason=str(getattr(agent, "stop_reason", "")))
-    stopped = False
     for i, rec in enumerate(agent.trace):
         if rec.verified is not None:
             states = list(rec.states)
@@ -196,14 +201,28 @@ def _verification_events(agent: Any) -> _AgentAccount:
                     estimate_yaw_rad=rec.estimate_yaw_rad if adopted else None,
                 )
             )
-        if rec.action == "STOP" and not stopped:
-            stopped = True
+        # A failed check drops the estimate: "estimate dropped: arrival check failed (...)".
+        if any(e.startswith("arrival") or "arrival check failed" in e for e in rec.events):
+            passed = any(e.startswith("arrival confirmed") for e in rec.events)
+            out.arrival_checks.append((i, passed))
+        if rec.action == "STOP" and not out.stopped:
+            out.stopped = True
             for e in rec.events:
                 if e.startswith("arrival view matches the goal photo"):
                     out.stop_checks.append("photometric")
                 elif e.startswith("arrival confirmed"):
                     out.stop_checks.append("registration")
-    return _AgentAccount(out.events, out.stop_checks, stopped, out.stop_reason)
+            if not out.stop_checks:
+                ap, cascade = agent.config.approach, agent.config.cascade
+                if not ap.confirm_on_arrival:
+                    out.unconfirmed_why = "confirm_on_arrival off"
+                elif len(out.arrival_checks) >= ap.max_confirmations:
+                    out.unconfirmed_why = f"max_confirmations ({ap.max_confirmations}) used up"
+                elif int(getattr(agent, "geometry_calls", 0)) >= cascade.max_geometry_calls:
+                    out.unconfirmed_why = "geometry budget exhausted"
+                else:
+                    out.unconfirmed_why = out.stop_reason or "unknown"
+    return out
 
 
 def reprojected_fraction(
@@ -413,12 +432,14 @@ def episode_funnel(
         "n_verifications_on_goal": len(on_goal),
         "best_s_conf_on_goal": max(confs) if confs else None,
         "n_accepted_on_goal": sum(e.accepted for e in on_goal),
-        "n_arrival_checks": sum(e.arrival for e in account.events),
+        "n_arrival_checks": len(account.arrival_checks),
+        "n_arrival_checks_failed": sum(not ok for _, ok in account.arrival_checks),
         "estimates": estimates,
         "correct_estimate": bool(correct),
         "wrong_estimate": bool(wrong),
         "stopped_on_wrong_estimate": bool(stopped_wrong),
         "stop_checks": list(account.stop_checks) if account.stopped else None,
+        "stop_unconfirmed_why": account.unconfirmed_why,
         "stop_reason": account.stop_reason,
     }
     fields["stage"] = funnel_stage(fields, success=success)

@@ -88,8 +88,9 @@ def aggregate_funnel(
         ``localized``, ``localized_correct``), ``wrong_accepted`` (episodes, success or
         not, in which a wrong estimate was accepted), ``stopped_wrong_by`` (failed
         episodes that stopped on a wrong estimate, by the arrival checks the stop
-        passed, ``"unconfirmed"`` when none) and ``seen_success`` (successes whose goal
-        was seen; a success never seen means the overlap test is too strict).
+        passed, or ``"unconfirmed (WHY)"`` with the record's ``stop_unconfirmed_why``
+        when it passed none) and ``seen_success`` (successes whose goal was seen; a
+        success never seen means the overlap test is too strict).
     """
     out: dict[str, dict[str, Any]] = {}
     for r in records:
@@ -134,6 +135,11 @@ def aggregate_funnel(
             reached["localized_correct"] += 1
         if fields.get("stopped_on_wrong_estimate"):
             checks = fields.get("stop_checks") or []
-            key = "+".join(sorted(str(c) for c in checks)) if checks else "unconfirmed"
+            why = fields.get("stop_unconfirmed_why")
+            key = (
+                "+".join(sorted(str(c) for c in checks))
+                if checks
+                else ("unconfirmed" + (f" ({why})" if why else ""))
+            )
             g["stopped_wrong_by"][key] = g["stopped_wrong_by"].get(key, 0) + 1
     return out
