@@ -89,6 +89,11 @@ def _funnel_table(funnel: dict[str, dict[str, Any]]) -> list[str]:
         lines.append(
             f"| {g} | {f['n']} | {f['n_failed']} | {stages} | {f['wrong_accepted']} | {by} |"
         )
+    for g in sorted(funnel, key=lambda k: (k == "all", k)):
+        why = funnel[g]["rejected_because"]
+        if why:
+            top = "; ".join(f"{k}: {v}" for k, v in sorted(why.items(), key=lambda kv: -kv[1]))
+            lines.append(f"verified but rejected ({g}), episodes per on-goal rejection note: {top}")
     return lines
 
 

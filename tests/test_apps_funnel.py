@@ -93,7 +93,8 @@ E, V, L, A, H = (NavState.EXPLORE, NavState.VERIFY, NavState.LOCALIZE, NavState.
 def test_adapter_reads_windows_estimates_arrival_checks_and_stop_checks():
     trace = [
         _rec(1, [E]),
-        _rec(2, [E, V], verified=False, s_conf=0.1),
+        _rec(2, [E, V], verified=False, s_conf=0.1,
+             events=["verification rejected: S_conf 0.100 < tau 0.5", "scan started: x"]),
         _rec(3, [E]),
         _rec(4, [E, V, L, A], verified=True, s_conf=0.9, localized=True,
              events=["new estimate at (2.000, 0.000), yaw 0.0 deg, S_conf 0.900"], est=(2.0, 0.0)),
@@ -104,6 +105,8 @@ def test_adapter_reads_windows_estimates_arrival_checks_and_stop_checks():
     acc = _verification_events(fake_agent(trace))
     assert [e.step for e in acc.events] == [1, 3, 4]
     assert acc.events[0].window == (0, 1)
+    assert acc.events[0].rejections == ("verification rejected: S_conf 0.100 < tau 0.5",)
+    assert acc.events[1].rejections == ()
     assert acc.events[1].window == (0, 1, 2, 3)  # short_m = 4 newest frames
     assert acc.events[2].window == (1, 2, 3, 4)
     assert [e.arrival for e in acc.events] == [False, False, True]
@@ -148,6 +151,21 @@ def test_episode_funnel_of_a_wrong_acceptance():
     assert f["stopped_on_wrong_estimate"] and f["stop_checks"] == []
     assert f["stop_unconfirmed_why"] == "aligned" and f["n_arrival_checks"] == 0
     assert f["stage"] == "never_seen"
+    assert f["rejections_on_goal"] == {}
+
+
+def test_rejection_notes_are_counted_without_their_numbers():
+    from anyimagenav.apps.funnel import _reason_key
+
+    assert _reason_key("verification rejected: S_conf 0.412 < tau 0.5") == (
+        "verification rejected: S_conf # < tau #"
+    )
+    assert _reason_key("estimate rejected: inside an obstacle, no reachable cell within 0.5 m") == (
+        "estimate rejected: inside an obstacle, no reachable cell within # m"
+    )
+    assert _reason_key("estimate rejected: failed the arrival check before") == (
+        "estimate rejected: failed the arrival check before"
+    )
 
 
 def test_funnel_config_validation():

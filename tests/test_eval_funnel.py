@@ -45,6 +45,8 @@ def test_aggregate_counts_stages_checks_and_groups():
         _rec("b", "imagenav", True, _fields(seen=False, correct=True)),
         _rec("c", "imagenav", False, _fields(seen=False)),
         _rec("d", "imagenav", False, _fields(on_goal=0)),
+        _rec("d2", "imagenav", False,
+             {**_fields(), "rejections_on_goal": {"verification rejected: S_conf # < #": 4}}),
         _rec("e", "imagenav", False,
              _fields(wrong=True, stopped_wrong=True, checks=["registration", "photometric"])),
         _rec("f", "instance_imagenav", False,
@@ -54,19 +56,20 @@ def test_aggregate_counts_stages_checks_and_groups():
         {"episode_id": "i", "status": "ok", "task": "imagenav", "metrics": {"success": 0.0}},
     ]  # fmt: skip
     all_ = aggregate_funnel(recs)["all"]
-    assert all_["n"] == 7 and all_["n_success"] == 2 and all_["n_failed"] == 5
+    assert all_["n"] == 8 and all_["n_success"] == 2 and all_["n_failed"] == 6
     assert all_["stages"] == {
-        "never_seen": 2, "seen_not_verified": 1, "verified_rejected": 0,
+        "never_seen": 2, "seen_not_verified": 1, "verified_rejected": 1,
         "localized_wrong": 1, "stopped_off_estimate": 1,
     }  # fmt: skip
     assert list(all_["stages"]) == list(FUNNEL_STAGES)
     assert all_["reached"] == {
-        "seen": 3, "verified_on_goal": 2, "localized": 2, "localized_correct": 1,
+        "seen": 4, "verified_on_goal": 3, "localized": 2, "localized_correct": 1,
     }  # fmt: skip
     assert all_["wrong_accepted"] == 2
     assert all_["stopped_wrong_by"] == {"photometric+registration": 1, "unconfirmed (budget)": 1}
     assert all_["seen_success"] == 1
+    assert all_["rejected_because"] == {"verification rejected: S_conf # < #": 1}
     by = aggregate_funnel(recs, by="task")
     assert sorted(by) == ["imagenav", "instance_imagenav"]
-    assert by["imagenav"]["n_failed"] == 3 and by["instance_imagenav"]["n_failed"] == 2
+    assert by["imagenav"]["n_failed"] == 4 and by["instance_imagenav"]["n_failed"] == 2
     assert by["instance_imagenav"]["stages"]["stopped_off_estimate"] == 1

@@ -27,6 +27,8 @@ pixels wide) and only for frames whose frustum can hold goal points at all.
 from __future__ import annotations
 
 import math
+import re
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -147,6 +149,9 @@ class VerificationEvent:
     """The estimate adopted at this step (after snapping), if one was."""
     estimate_yaw_rad: float | None = None
     """Its heading."""
+    rejections: tuple[str, ...] = ()
+    """Why this step's verification, localization or estimate was refused (the agent's
+    notes), empty when nothing was."""
 
 
 @dataclass(slots=True)
@@ -161,6 +166,20 @@ class _AgentAccount:
     """Why the STOP ran no arrival check, when it ran none."""
     stopped: bool = False
     stop_reason: str = ""
+
+
+_REJECTIONS = (
+    "verification rejected",
+    "localization rejected",
+    "estimate rejected",
+    "short-window localization failed",
+)
+
+
+def _reason_key(note: str) -> str:
+    """A rejection note without its numbers, so equal causes count together."""
+    head = note.split(" (")[0] if note.startswith("estimate rejected") else note
+    return re.sub(r"[-+]?\d+(\.\d+)?", "#", head)[:80]
 
 
 def _verification_events(agent: Any) -> _AgentAccount:
@@ -199,6 +218,7 @@ def _verification_events(agent: Any) -> _AgentAccount:
                     arrival=arrival,
                     estimate_xy=rec.estimate_xy if adopted else None,
                     estimate_yaw_rad=rec.estimate_yaw_rad if adopted else None,
+                    rejections=tuple(e for e in rec.events if e.startswith(_REJECTIONS)),
                 )
             )
         # A failed check drops the estimate: "estimate dropped: arrival check failed (...)".
@@ -387,6 +407,7 @@ def episode_funnel(
     searches = [e for e in account.events if not e.arrival]
     on_goal = [e for e in searches if window_overlap(e) >= cfg.seen_overlap]
     confs = [e.s_conf for e in on_goal if e.s_conf is not None]
+    reasons = Counter(_reason_key(n) for e in on_goal for n in e.rejections)
     estimates: list[dict[str, Any]] = []
     correct = wrong = False
     for e in account.events:
@@ -432,6 +453,7 @@ def episode_funnel(
         "n_verifications_on_goal": len(on_goal),
         "best_s_conf_on_goal": max(confs) if confs else None,
         "n_accepted_on_goal": sum(e.accepted for e in on_goal),
+        "rejections_on_goal": dict(reasons.most_common(5)),
         "n_arrival_checks": len(account.arrival_checks),
         "n_arrival_checks_failed": sum(not ok for _, ok in account.arrival_checks),
         "estimates": estimates,

@@ -89,7 +89,9 @@ def aggregate_funnel(
         not, in which a wrong estimate was accepted), ``stopped_wrong_by`` (failed
         episodes that stopped on a wrong estimate, by the arrival checks the stop
         passed, or ``"unconfirmed (WHY)"`` with the record's ``stop_unconfirmed_why``
-        when it passed none) and ``seen_success`` (successes whose goal was seen; a
+        when it passed none), ``rejected_because`` (``verified_rejected`` episodes per
+        rejection note of their on-goal verifications, ``rejections_on_goal``) and
+        ``seen_success`` (successes whose goal was seen; a
         success never seen means the overlap test is too strict).
     """
     out: dict[str, dict[str, Any]] = {}
@@ -110,6 +112,7 @@ def aggregate_funnel(
                             "localized_correct": 0},
                 "wrong_accepted": 0,
                 "stopped_wrong_by": {},
+                "rejected_because": {},
                 "seen_success": 0,
             },
         )  # fmt: skip
@@ -133,6 +136,9 @@ def aggregate_funnel(
             reached["localized"] += 1
         if stage == "stopped_off_estimate":
             reached["localized_correct"] += 1
+        if stage == "verified_rejected":
+            for reason in fields.get("rejections_on_goal") or {}:
+                g["rejected_because"][reason] = g["rejected_because"].get(reason, 0) + 1
         if fields.get("stopped_on_wrong_estimate"):
             checks = fields.get("stop_checks") or []
             why = fields.get("stop_unconfirmed_why")
