@@ -285,6 +285,7 @@ class AnyImageNavAgent:
         check = self.arrival.check(est.target_xy, xy, self.memory, self.goal, self._t, rec.events)
         rec.note_verification(check.verify_called, check.verification)
         if check.verdict is ArrivalVerdict.REJECTED:
+            rec.events.append(Event(EventKind.ARRIVAL_REJECTED, check.reason))
             self._drop_estimate(rec, check.reason)
             return None
         return self._stop(_STOP_FOR[check.verdict])

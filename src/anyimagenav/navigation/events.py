@@ -32,6 +32,7 @@ class EventKind(enum.Enum):
     ARRIVAL_VIEW_MATCHED = "arrival_view_matched"
     ARRIVAL_CONFIRMED = "arrival_confirmed"
     ARRIVAL_CHECK_ERROR = "arrival_check_error"
+    ARRIVAL_REJECTED = "arrival_rejected"
     SCAN_STARTED = "scan_started"
     REVISIT = "revisit"
     COLLISION = "collision"
