@@ -26,6 +26,7 @@ K = CameraIntrinsics.from_hfov(64, 64, 90.0)
 RNG = np.random.default_rng(0)
 IMG = RNG.integers(0, 255, (64, 64, 3), dtype=np.uint8)
 OTHER = RNG.integers(0, 255, (64, 64, 3), dtype=np.uint8)
+EYE = np.eye(4)
 
 
 def test_grey_grid_and_ncc() -> None:
@@ -68,7 +69,13 @@ class Localizer:
 
 
 def check(
-    verifier: Any, localizer: Any, *, rgb: np.ndarray = IMG, photometric: bool = True, **cfg: Any
+    verifier: Any,
+    localizer: Any,
+    *,
+    rgb: np.ndarray = IMG,
+    photometric: bool = True,
+    estimate: np.ndarray | None = EYE,
+    **cfg: Any,
 ) -> tuple[ArrivalCheck, Any, list]:
     arrival = ArrivalCheck(
         ApproachConfig(**cfg),
@@ -80,7 +87,7 @@ def check(
     cur = Observation(rgb, np.ones((64, 64), np.float32), np.eye(4), K)
     notes: list = []
     res = arrival.check(
-        np.zeros(2), np.zeros(2), [cur], GeometryView(rgb=IMG, intrinsics=K), 5, notes
+        np.zeros(2), np.zeros(2), [cur], GeometryView(rgb=IMG, intrinsics=K), 5, notes, estimate
     )
     return arrival, res, notes
 
@@ -103,9 +110,28 @@ def test_rejections_are_remembered() -> None:
     arrival, res, _ = check(Verifier(crash=True), Localizer(0.0), rgb=OTHER)
     assert res.verdict is ArrivalVerdict.REJECTED and not res.verify_called
     assert arrival.guard.calls == 0 and res.ncc is not None and res.ncc < 0.9
-    # Not applicable (discrete driving): straight to the geometric check.
+    # Switched off, or no estimated pose to re-render from: straight to the geometric check.
     _, res, _ = check(Verifier(), Localizer(0.1), rgb=OTHER, photometric=False)
     assert res.verdict is ArrivalVerdict.CONFIRMED and res.ncc is None
+    _, res, _ = check(Verifier(), Localizer(0.1), rgb=OTHER, estimate=None)
+    assert res.verdict is ArrivalVerdict.CONFIRMED and res.ncc is None
+    _, res, _ = check(Verifier(), Localizer(0.1), rgb=OTHER, photometric_min_ncc=-1.0)
+    assert res.verdict is ArrivalVerdict.CONFIRMED and res.ncc is None
+
+
+def test_photometric_check_rerenders_from_the_estimate() -> None:
+    # The frame is the goal photo seen 1 m in front of a plane. An estimate 0.4 m to the
+    # side re-renders a shifted image (rejected); one that looks away covers nothing,
+    # so the check does not judge (coverage below photometric_min_coverage).
+    side = np.eye(4)
+    side[0, 3] = 0.4
+    _, res, _ = check(Verifier(crash=True), Localizer(0.0), estimate=side)
+    assert res.verdict is ArrivalVerdict.REJECTED and not res.verify_called
+    assert res.ncc is not None and res.ncc < 0.8
+    away = np.diag([-1.0, 1.0, -1.0, 1.0])
+    _, res, _ = check(Verifier(), Localizer(0.0), rgb=OTHER, estimate=away)
+    assert res.verdict is ArrivalVerdict.CONFIRMED
+    assert res.ncc is None and res.coverage == 0.0
 
 
 def test_fault_limit_and_switch() -> None:

@@ -282,7 +282,9 @@ class AnyImageNavAgent:
         if out.status is ApproachStatus.GIVE_UP:
             self._drop_estimate(rec, out.reason)
             return None
-        check = self.arrival.check(est.target_xy, xy, self.memory, self.goal, self._t, rec.events)
+        check = self.arrival.check(
+            est.target_xy, xy, self.memory, self.goal, self._t, rec.events, est.world_from_cam
+        )
         rec.note_verification(check.verify_called, check.verification)
         if check.verdict is ArrivalVerdict.REJECTED:
             rec.events.append(Event(EventKind.ARRIVAL_REJECTED, check.reason))

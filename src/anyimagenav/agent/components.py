@@ -117,9 +117,7 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
         ),
         costmap=Costmap(occupancy, blocked, planner, local_planner),
         approach=ApproachController(cfg.approach, motion),
-        arrival=ArrivalCheck(
-            cfg.approach, verifier, localizer, guard, photometric=motion.continuous
-        ),
+        arrival=ArrivalCheck(cfg.approach, verifier, localizer, guard, photometric=True),
         stuck=StuckMonitor(cfg.stuck, motion),
         scans=ScanScheduler(cfg.explore),
     )

@@ -44,6 +44,7 @@ from anyimagenav.geometry.transforms import (
     wrap_angle,
     yaw_of,
 )
+from anyimagenav.geometry.view_agreement import ViewAgreement, view_agreement
 
 __all__ = [
     "OPENCV_FROM_OPENGL",
@@ -52,6 +53,7 @@ __all__ = [
     "Sim3Aligner",
     "Sim3AlignerConfig",
     "Sim3Alignment",
+    "ViewAgreement",
     "camera_yaw_pitch",
     "compose",
     "habitat_pose_to_ours",
@@ -77,6 +79,7 @@ __all__ = [
     "umeyama",
     "unproject_depth",
     "unproject_pixels",
+    "view_agreement",
     "wrap_angle",
     "yaw_of",
 ]

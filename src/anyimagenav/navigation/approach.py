@@ -50,10 +50,15 @@ class ApproachConfig:
     if not, drop the estimate and explore on (see :class:`~anyimagenav.navigation.ArrivalCheck`)."""
     confirm_tolerance_m: float = 0.5
     """The arrival check passes when the goal registers within this of the agent."""
-    photometric_min_ncc: float = 0.9
-    """Continuous mode, same camera for goal and agent: before the geometric arrival
-    check, the current view must match the goal photo with at least this normalised
-    cross-correlation (32 x 32 grey grid); -1 disables it."""
+    photometric_min_ncc: float = 0.8
+    """Before the geometric arrival check, the current RGB-D frame re-rendered from
+    the estimated goal camera must match the goal photo with at least this NCC
+    (:func:`~anyimagenav.geometry.view_agreement`; any goal camera, either action
+    space); -1 disables it. Measured at the goal >= 0.96 (5th percentile), at
+    other places a median of 0.15 and at most 0.90."""
+    photometric_min_coverage: float = 0.25
+    """The photometric check judges only when the re-rendered frame covers at least
+    this fraction of the goal photo (a much wider goal camera, or depth out of range)."""
     max_confirmations: int = 3
     """Arrival checks per episode; after that the agent stops without checking."""
     max_align_steps: int = 12
@@ -74,6 +79,8 @@ class ApproachConfig:
         check_positive("ApproachConfig", "confirm_tolerance_m", self.confirm_tolerance_m)
         if not -1.0 <= self.photometric_min_ncc <= 1.0:
             raise ConfigError("ApproachConfig.photometric_min_ncc must be in [-1, 1]")
+        if not 0.0 <= self.photometric_min_coverage <= 1.0:
+            raise ConfigError("ApproachConfig.photometric_min_coverage must be in [0, 1]")
         if self.max_confirmations < 0:
             raise ConfigError("ApproachConfig.max_confirmations must be >= 0")
         if self.max_align_steps < 1 or self.max_approach_steps < 1 or self.max_plan_failures < 1:

@@ -2,9 +2,15 @@
 
 Two confirmations before STOP (both beyond the paper, see docs/components/agent.md):
 
-* photometric (:func:`photometric_match`): with the goal photo from the agent's
-  own camera and centimetre-precise (continuous) driving, the current view must
-  match the goal photo (normalised cross-correlation of 32 x 32 grey grids);
+* photometric (:func:`~anyimagenav.geometry.view_agreement`): the current RGB-D
+  frame, re-rendered from the *estimated* goal camera (its pose, and the goal
+  photo's intrinsics), must match the goal photo (NCC of 64-pixel-wide blurred
+  grey images over the pixels the frame covers). It holds for any goal camera
+  and either action space, because the frame is re-rendered from where the
+  estimate says the photo was taken, not from where the robot happens to stop.
+  Measured on the development split's scenes: at the goal (2 cm / 0.5 deg or
+  20 cm / 15 deg off, agent or Instance goal cameras) the 5th percentile was
+  0.96; at 120 other places a median of 0.15 and a maximum of 0.90.
 * geometric: the short window, whose newest frame now looks along the estimated
   goal heading, is verified again and the goal localized from that prediction;
   it must register within ``confirm_tolerance_m`` of the agent.
@@ -24,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.backends.base import GeometryView
+from anyimagenav.geometry.view_agreement import view_agreement
 from anyimagenav.localization.keyframes import KeyframeMemory
 from anyimagenav.localization.localizer import LastMeterLocalizer
 from anyimagenav.localization.verifier import GeometryVerifier, VerificationResult
@@ -60,7 +67,9 @@ class ArrivalResult:
     reason: str = ""
     """Why, for ``REJECTED``."""
     ncc: float | None = None
-    """The photometric score (None: not applicable)."""
+    """The photometric score (None: not applicable or not run)."""
+    coverage: float | None = None
+    """Fraction of the goal photo the re-rendered frame covered (None: not run)."""
     offset_m: float = math.inf
     """Where the goal registers, metres from the agent (inf: it did not)."""
     verification: VerificationResult | None = None
@@ -112,7 +121,7 @@ class ArrivalCheck:
         verifier: Re-verifies the short window.
         localizer: Localizes the goal from that verification's prediction.
         guard: Fault isolation and budget shared with the cascade.
-        photometric: Whether the photometric check applies (continuous driving).
+        photometric: Whether the photometric check runs.
     """
 
     def __init__(
@@ -151,6 +160,7 @@ class ArrivalCheck:
         goal: GeometryView,
         step: int,
         notes: list[Event],
+        goal_world_from_cam: NDArray[np.float64] | None = None,
     ) -> ArrivalResult:
         """Check the arrival at ``target_xy``.
 
@@ -163,6 +173,9 @@ class ArrivalCheck:
             goal: The goal view.
             step: The step index.
             notes: Diagnostic events are appended here.
+            goal_world_from_cam: (4, 4) the estimated goal camera pose; the
+                photometric check needs it and the goal's intrinsics (skipped
+                without either).
         """
         ap = self.config
         if not ap.confirm_on_arrival or self.checks >= ap.max_confirmations or self.guard.exhausted:
@@ -172,27 +185,45 @@ class ArrivalCheck:
             current, frames = memory.frames[-1], memory.short().frames
         else:
             current, frames = memory[-1], tuple(memory)
-        ncc = (
-            photometric_match(current.rgb, current.intrinsics, goal.rgb, goal.intrinsics)
-            if self.photometric
-            else None
-        )
+        ncc = coverage = None
+        if (
+            self.photometric
+            and ap.photometric_min_ncc > -1.0
+            and goal_world_from_cam is not None
+            and goal.intrinsics is not None
+        ):
+            agreement = view_agreement(
+                current.rgb,
+                current.depth_m,
+                current.intrinsics,
+                current.world_from_cam,
+                goal.rgb,
+                goal.intrinsics,
+                goal_world_from_cam,
+            )
+            coverage = agreement.coverage
+            if coverage >= ap.photometric_min_coverage:
+                ncc = agreement.ncc
         if ncc is not None and ncc < ap.photometric_min_ncc:
             return self._reject(
                 target_xy,
-                f"the view here matches the goal photo with NCC {ncc:.2f} < {ap.photometric_min_ncc}",
+                f"the view here, re-rendered from the estimated goal camera, matches the goal "
+                f"photo with NCC {ncc:.2f} < {ap.photometric_min_ncc}",
                 ncc=ncc,
+                coverage=coverage,
             )
         if ncc is not None:
             notes.append(
                 Event(
                     EventKind.ARRIVAL_VIEW_MATCHED,
-                    f"arrival view matches the goal photo (NCC {ncc:.2f})",
+                    f"arrival view matches the goal photo (NCC {ncc:.2f}, coverage {coverage:.2f})",
                 )
             )
         ver = self.guard.call("confirm", lambda: self.verifier.verify(frames, goal), step, notes)
         if ver is None:
-            return ArrivalResult(ArrivalVerdict.UNCONFIRMED, ncc=ncc, verify_called=True)
+            return ArrivalResult(
+                ArrivalVerdict.UNCONFIRMED, ncc=ncc, coverage=coverage, verify_called=True
+            )
         offset = math.inf
         if ver.accepted and ver.prediction is not None:
             try:
@@ -212,12 +243,15 @@ class ArrivalCheck:
             return ArrivalResult(
                 ArrivalVerdict.CONFIRMED,
                 ncc=ncc,
+                coverage=coverage,
                 offset_m=offset,
                 verification=ver,
                 verify_called=True,
             )
         why = ver.reason or f"the goal registers {offset:.2f} m away"
-        return self._reject(target_xy, why, ncc=ncc, offset_m=offset, verification=ver)
+        return self._reject(
+            target_xy, why, ncc=ncc, coverage=coverage, offset_m=offset, verification=ver
+        )
 
     def _reject(
         self,
@@ -225,6 +259,7 @@ class ArrivalCheck:
         why: str,
         *,
         ncc: float | None,
+        coverage: float | None = None,
         offset_m: float = math.inf,
         verification: VerificationResult | None = None,
     ) -> ArrivalResult:
@@ -233,6 +268,7 @@ class ArrivalCheck:
             ArrivalVerdict.REJECTED,
             reason=f"arrival check failed ({why})",
             ncc=ncc,
+            coverage=coverage,
             offset_m=offset_m,
             verification=verification,
             verify_called=verification is not None,

@@ -98,6 +98,10 @@ class WeightFreeGeometryConfig:
     max_image_side_px: int = 640
     """Larger images (a user's full-resolution photo) are downscaled to this longest
     side before SIFT; keypoints are mapped back to the input's pixels."""
+    goal_resolution_ratio: float | None = 1.0
+    """When the goal's intrinsics are known, the goal is downscaled (never upscaled)
+    so that its focal length is at most this many times the keyframes' median
+    focal length before SIFT; None keeps its resolution (up to ``max_image_side_px``)."""
     ratio: float = 0.8
     """Lowe's ratio test on descriptor distances."""
     mutual: bool = True
@@ -418,12 +422,12 @@ class WeightFreeGeometry:
         pick = np.unique(np.round(np.linspace(0, len(keyframes) - 1, cap)).astype(int))
         return [keyframes[i] for i in pick]
 
-    def _features(self, rgb: NDArray[np.uint8]) -> _Features:
+    def _features(self, rgb: NDArray[np.uint8], max_scale: float = 1.0) -> _Features:
         cache_on = self.config.feature_cache_size > 0
         key = b""
         if cache_on:
             digest = hashlib.blake2b(np.ascontiguousarray(rgb).data, digest_size=16)
-            digest.update(repr(rgb.shape).encode())
+            digest.update(repr((rgb.shape, round(max_scale, 4))).encode())
             key = digest.digest()
             hit = self._cache.get(key)
             if hit is not None:
@@ -434,7 +438,7 @@ class WeightFreeGeometry:
         cv2 = self._cv2
         grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
         side = max(grey.shape)
-        scale = min(1.0, self.config.max_image_side_px / side)
+        scale = min(1.0, max_scale, self.config.max_image_side_px / side)
         if scale < 1.0:
             size = (max(1, round(grey.shape[1] * scale)), max(1, round(grey.shape[0] * scale)))
             grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
@@ -456,6 +460,24 @@ class WeightFreeGeometry:
             while len(self._cache) > self.config.feature_cache_size:
                 self._cache.popitem(last=False)
         return feats
+
+    def _goal_scale(
+        self, views: list[GeometryView], goal: GeometryView, keyframes: list[int]
+    ) -> float:
+        """How much to downscale the goal so its pixels subtend what keyframe pixels do.
+
+        A goal photo of a narrow or high-resolution camera has a focal length of
+        several times the keyframes'; its fine-scale SIFT features then have no
+        counterpart in the keyframes. Matching at the keyframes' angular resolution
+        (times ``goal_resolution_ratio``) keeps the features comparable.
+        """
+        ratio = self.config.goal_resolution_ratio
+        if ratio is None or goal.intrinsics is None or not keyframes:
+            return 1.0
+        kf_f = [float(views[k].intrinsics.fx) for k in keyframes if views[k].intrinsics is not None]
+        if not kf_f:
+            return 1.0
+        return float(min(1.0, ratio * float(np.median(kf_f)) / float(goal.intrinsics.fx)))
 
     def _match(self, a: _Features, b: _Features) -> _Matches:
         """Ratio-test + mutual nearest neighbours from ``a`` to ``b`` (cached by content)."""
@@ -550,7 +572,7 @@ class WeightFreeGeometry:
         height, width = goal.rgb.shape[:2]
         timing: dict[str, float] = {}
         t0 = time.perf_counter()
-        gf = self._features(goal.rgb)
+        gf = self._features(goal.rgb, self._goal_scale(views, goal, keyframes))
         kf_feats = {k: self._features(views[k].rgb) for k in keyframes}
         timing["features"] = 1e3 * (time.perf_counter() - t0)
 

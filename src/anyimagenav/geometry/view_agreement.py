@@ -1,0 +1,186 @@
+"""View agreement: does an RGB-D frame, re-rendered from a hypothesised camera, look like a photo?
+
+The frame's pixels are lifted with their depth and pose, projected into the
+hypothesised camera (any intrinsics: another field of view, another size,
+another height) with a z-buffer, and the re-rendered grey image is correlated
+with the photo (zero-mean NCC over the pixels the frame covers, after a light
+blur on both). When the hypothesis is right, the two agree up to sensor noise
+and lighting; when it is wrong they show different things.
+
+This is the camera-independent form of "the current view matches the goal
+photo": it needs no same-camera assumption and holds for any action space,
+because the frame is re-rendered from where the hypothesis says the photo was
+taken, not from where the robot happens to stand.
+
+Pure numpy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from anyimagenav._validate import as_pose
+from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav.types import CameraIntrinsics
+
+__all__ = ["ViewAgreement", "view_agreement"]
+
+
+@dataclass(frozen=True, slots=True)
+class ViewAgreement:
+    """How well a re-rendered frame matches a photo."""
+
+    ncc: float
+    """Zero-mean normalised cross-correlation over the covered pixels, in [-1, 1]
+    (0 when nothing is covered or either image is flat there)."""
+    coverage: float
+    """Fraction of the photo's pixels (at the comparison resolution) the frame covers."""
+
+
+def _grey(rgb: NDArray[np.uint8]) -> NDArray[np.float64]:
+    return rgb.astype(np.float64).mean(axis=2) / 255.0
+
+
+def _area_resize(img: NDArray[np.float64], width: int, height: int) -> NDArray[np.float64]:
+    """Area-average resize (each output pixel the mean of the input pixels it covers)."""
+    h, w = img.shape
+    ys = np.minimum((np.arange(h) * height) // h, height - 1)
+    xs = np.minimum((np.arange(w) * width) // w, width - 1)
+    out = np.zeros((height, width))
+    cnt = np.zeros((height, width))
+    np.add.at(out, (ys[:, None], xs[None, :]), img)
+    np.add.at(cnt, (ys[:, None], xs[None, :]), 1.0)
+    return out / np.maximum(cnt, 1.0)
+
+
+def _blur(img: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
+    if sigma <= 0:
+        return img
+    r = max(1, math.ceil(3 * sigma))
+    x = np.arange(-r, r + 1)
+    k = np.exp(-0.5 * (x / sigma) ** 2)
+    k /= k.sum()
+    pad = np.pad(img, r, mode="edge")
+    rows = sum(k[i] * pad[:, i : i + img.shape[1]] for i in range(2 * r + 1))
+    return sum(k[i] * rows[i : i + img.shape[0], :] for i in range(2 * r + 1))
+
+
+def view_agreement(
+    frame_rgb: NDArray[np.uint8],
+    frame_depth_m: NDArray[np.floating],
+    frame_intrinsics: CameraIntrinsics,
+    frame_world_from_cam: NDArray[np.float64],
+    photo_rgb: NDArray[np.uint8],
+    photo_intrinsics: CameraIntrinsics,
+    photo_world_from_cam: NDArray[np.float64],
+    *,
+    width: int = 64,
+    blur_sigma_px: float = 1.0,
+    depth_range_m: tuple[float, float] = (0.05, 20.0),
+) -> ViewAgreement:
+    """Re-render an RGB-D frame from a hypothesised photo camera and correlate with the photo.
+
+    Args:
+        frame_rgb: (H, W, 3) uint8 frame colour.
+        frame_depth_m: (H, W) z-depth in metres (0, non-finite or out of
+            ``depth_range_m``: invalid).
+        frame_intrinsics: The frame's intrinsics (any size; rescaled to the image).
+        frame_world_from_cam: (4, 4) the frame's pose.
+        photo_rgb: (h, w, 3) uint8 photo.
+        photo_intrinsics: The photo camera's intrinsics (known or estimated).
+        photo_world_from_cam: (4, 4) the hypothesised pose of the photo camera.
+        width: Most pixels across the comparison (the photo's aspect is kept); fewer
+            when the photo camera resolves finer angles than the frame.
+        blur_sigma_px: Gaussian blur of both images at that width, pixels.
+        depth_range_m: Valid depths.
+
+    Returns:
+        The agreement; ``ncc`` 0 and ``coverage`` 0 when no frame pixel lands in the photo.
+
+    Raises:
+        ShapeError: Images of the wrong shape or dtype, or depth not matching the frame.
+        ConventionError / DegenerateInputError: A pose is not a rigid (4, 4) transform.
+        ConfigError: ``width`` < 8 or a bad ``depth_range_m``.
+    """
+    if width < 8:
+        raise ConfigError(f"view_agreement: width must be >= 8, got {width}")
+    lo, hi = depth_range_m
+    if not 0.0 <= lo < hi:
+        raise ConfigError(
+            f"view_agreement: depth_range_m must satisfy 0 <= lo < hi, got {depth_range_m}"
+        )
+    for name, img in (("frame_rgb", frame_rgb), ("photo_rgb", photo_rgb)):
+        if not (
+            isinstance(img, np.ndarray)
+            and img.ndim == 3
+            and img.shape[2] == 3
+            and img.dtype == np.uint8
+        ):
+            raise ShapeError(
+                name, "an (H, W, 3) uint8 array", getattr(img, "shape", type(img).__name__)
+            )
+    depth = np.asarray(frame_depth_m, np.float64)
+    if depth.shape != frame_rgb.shape[:2]:
+        raise ShapeError("frame_depth_m", f"shape {frame_rgb.shape[:2]}", depth.shape)
+    src_pose = as_pose("frame_world_from_cam", frame_world_from_cam)
+    dst_pose = as_pose("photo_world_from_cam", photo_world_from_cam)
+
+    fh, fw = frame_rgb.shape[:2]
+    k_src = frame_intrinsics.scaled(fw, fh)
+    ph, pw = photo_rgb.shape[:2]
+    k_photo = photo_intrinsics.scaled(pw, ph)
+    # Compare at most at the frame's angular resolution: a forward warp into a
+    # finer (narrower or larger) photo camera would leave holes between its pixels.
+    tw = min(width, pw, math.floor(pw * k_src.fx / k_photo.fx))
+    tw = max(tw, 8)
+    th = max(1, round(ph * tw / pw))
+    target = _area_resize(_grey(photo_rgb), tw, th)
+    k_dst = k_photo.scaled(tw, th)
+
+    grey_src = _grey(frame_rgb)
+    z = depth
+    ok = np.isfinite(z) & (z > lo) & (z < hi)
+    ii, jj = np.nonzero(ok)
+    zz = z[ii, jj]
+    cam = np.stack(
+        [(jj + 0.5 - k_src.cx) / k_src.fx * zz, (ii + 0.5 - k_src.cy) / k_src.fy * zz, zz], axis=1
+    )
+    dst_from_src = np.linalg.inv(dst_pose) @ src_pose
+    p = cam @ dst_from_src[:3, :3].T + dst_from_src[:3, 3]
+    front = p[:, 2] > 1e-3
+    p, vals = p[front], grey_src[ii[front], jj[front]]
+    u = k_dst.fx * p[:, 0] / p[:, 2] + k_dst.cx
+    v = k_dst.fy * p[:, 1] / p[:, 2] + k_dst.cy
+    ui, vi = np.floor(u).astype(np.intp), np.floor(v).astype(np.intp)
+    inside = (ui >= 0) & (ui < tw) & (vi >= 0) & (vi < th)
+    if not inside.any():
+        return ViewAgreement(0.0, 0.0)
+    lin = vi[inside] * tw + ui[inside]
+    depth_dst, vals = p[inside, 2], vals[inside]
+    # z-buffer: the nearest point per pixel wins.
+    order = np.lexsort((depth_dst, lin))
+    lin, vals = lin[order], vals[order]
+    first = np.ones(lin.size, bool)
+    first[1:] = lin[1:] != lin[:-1]
+    img = np.zeros(tw * th)
+    mask = np.zeros(tw * th)
+    img[lin[first]] = vals[first]
+    mask[lin[first]] = 1.0
+    img, mask = img.reshape(th, tw), mask.reshape(th, tw)
+    coverage = float(mask.mean())
+    # Normalised convolution: blur the masked image and the mask, divide.
+    wsum = _blur(mask, blur_sigma_px)
+    rendered = _blur(img * mask, blur_sigma_px) / np.maximum(wsum, 1e-9)
+    photo = _blur(target, blur_sigma_px)
+    sel = mask > 0
+    if sel.sum() < 16:
+        return ViewAgreement(0.0, coverage)
+    a = rendered[sel] - rendered[sel].mean()
+    b = photo[sel] - photo[sel].mean()
+    denom = float(np.sqrt((a * a).sum() * (b * b).sum()))
+    ncc = float((a * b).sum() / denom) if denom > 1e-12 else 0.0
+    return ViewAgreement(ncc, coverage)

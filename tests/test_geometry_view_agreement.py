@@ -1,0 +1,80 @@
+"""view_agreement: re-rendering an RGB-D frame from a hypothesised camera."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav.geometry import view_agreement
+from anyimagenav.geometry.transforms import make_pose
+from anyimagenav.types import CameraIntrinsics
+
+K = CameraIntrinsics.from_hfov(64, 64, 90.0)
+RNG = np.random.default_rng(1)
+# Smooth texture (blurred noise): a small camera motion changes it little.
+_BASE = RNG.random((16, 16))
+TEX = (np.kron(_BASE, np.ones((4, 4))) * 255).astype(np.uint8)
+IMG = np.repeat(TEX[:, :, None], 3, axis=2)
+PLANE = np.full((64, 64), 2.0, np.float32)  # a wall 2 m ahead
+
+
+def test_identity_reproduces_the_frame() -> None:
+    a = view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, np.eye(4))
+    assert a.coverage == pytest.approx(1.0)
+    assert a.ncc == pytest.approx(1.0, abs=1e-9)
+
+
+def test_wrong_photo_and_wrong_pose_disagree() -> None:
+    other = np.ascontiguousarray(IMG[::-1, ::-1])
+    assert view_agreement(IMG, PLANE, K, np.eye(4), other, K, np.eye(4)).ncc < 0.5
+    side = np.eye(4)
+    side[0, 3] = 0.5  # 16 px at 2 m: a different part of the texture
+    assert view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, side).ncc < 0.5
+
+
+def test_nothing_in_view_is_a_defined_result() -> None:
+    away = np.diag([-1.0, 1.0, -1.0, 1.0])  # looks backwards
+    a = view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, away)
+    assert (a.ncc, a.coverage) == (0.0, 0.0)
+    empty = np.zeros((64, 64), np.float32)  # no valid depth
+    assert view_agreement(IMG, empty, K, np.eye(4), IMG, K, np.eye(4)).coverage == 0.0
+
+
+def test_other_camera_sees_the_frame_inside_its_field_of_view() -> None:
+    # A narrower photo camera at twice the resolution, same pose: it sees the central
+    # 32 x 32 pixels of the frame (hfov 2 atan(1/2)) magnified, fully covered.
+    k_narrow = CameraIntrinsics.from_hfov(128, 128, float(np.degrees(2 * np.arctan(0.5))))
+    centre = IMG[16:48, 16:48]
+    photo = np.ascontiguousarray(np.kron(centre, np.ones((4, 4, 1))).astype(np.uint8))
+    a = view_agreement(IMG, PLANE, K, np.eye(4), photo, k_narrow, np.eye(4))
+    assert a.coverage > 0.9 and a.ncc > 0.9
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.floats(-3.0, 3.0),
+    st.floats(-3.0, 3.0),
+    st.floats(-np.pi, np.pi),
+    st.floats(-0.1, 0.1),
+)
+def test_invariant_to_a_common_rigid_motion(x: float, y: float, yaw: float, dz: float) -> None:
+    hyp = np.eye(4)
+    hyp[:3, 3] = [0.1, -0.05, 0.2]
+    c, s = np.cos(yaw), np.sin(yaw)
+    move = make_pose(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), [x, y, dz])
+    a = view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, hyp)
+    b = view_agreement(IMG, PLANE, K, move, IMG, K, move @ hyp)
+    assert b.coverage == pytest.approx(a.coverage, abs=0.02)
+    assert b.ncc == pytest.approx(a.ncc, abs=0.02)
+
+
+def test_bad_input_names_the_argument() -> None:
+    with pytest.raises(ShapeError, match="frame_depth_m"):
+        view_agreement(IMG, PLANE[:10], K, np.eye(4), IMG, K, np.eye(4))
+    with pytest.raises(ShapeError, match="photo_rgb"):
+        view_agreement(IMG, PLANE, K, np.eye(4), IMG[:, :, 0], K, np.eye(4))
+    with pytest.raises(ConfigError, match="width"):
+        view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, np.eye(4), width=4)
