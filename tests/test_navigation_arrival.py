@@ -140,4 +140,8 @@ def test_fault_limit_and_switch() -> None:
     _, res, _ = check(Verifier(), Localizer(0.0), confirm_on_arrival=False)
     assert res.verdict is ArrivalVerdict.NOT_CHECKED
     _, res, _ = check(Verifier(), Localizer(0.0), max_confirmations=0)
-    assert res.verdict is ArrivalVerdict.NOT_CHECKED
+    assert res.verdict is ArrivalVerdict.NOT_CHECKED and res.ncc == pytest.approx(1.0)
+    # The photometric check costs no backend call: it still guards STOP once the
+    # geometric checks are used up.
+    arrival, res, _ = check(Verifier(), Localizer(0.0), rgb=OTHER, max_confirmations=0)
+    assert res.verdict is ArrivalVerdict.REJECTED and arrival.guard.calls == 0

@@ -60,7 +60,8 @@ class ApproachConfig:
     """The photometric check judges only when the re-rendered frame covers at least
     this fraction of the goal photo (a much wider goal camera, or depth out of range)."""
     max_confirmations: int = 3
-    """Arrival checks per episode; after that the agent stops without checking."""
+    """Geometric arrival checks (backend calls) per episode; after that only the
+    photometric check (no backend call) guards STOP."""
     max_align_steps: int = 12
     """Heading-alignment steps before STOP regardless."""
     max_approach_steps: int = 150

@@ -143,7 +143,7 @@ class ArrivalCheck:
     def reset(self) -> None:
         """New episode."""
         self.checks = 0
-        """Checks made in this episode."""
+        """Geometric checks (backend calls) made in this episode."""
         self.rejected_xy: list[tuple[float, float]] = []
         """Targets that failed a check."""
 
@@ -178,9 +178,8 @@ class ArrivalCheck:
                 without either).
         """
         ap = self.config
-        if not ap.confirm_on_arrival or self.checks >= ap.max_confirmations or self.guard.exhausted:
+        if not ap.confirm_on_arrival:
             return ArrivalResult(ArrivalVerdict.NOT_CHECKED)
-        self.checks += 1
         if isinstance(memory, KeyframeMemory):
             current, frames = memory.frames[-1], memory.short().frames
         else:
@@ -219,6 +218,11 @@ class ArrivalCheck:
                     f"arrival view matches the goal photo (NCC {ncc:.2f}, coverage {coverage:.2f})",
                 )
             )
+        # The photometric check costs no backend call and runs on every arrival; the
+        # geometric one is limited to max_confirmations per episode and by the budget.
+        if self.checks >= ap.max_confirmations or self.guard.exhausted:
+            return ArrivalResult(ArrivalVerdict.NOT_CHECKED, ncc=ncc, coverage=coverage)
+        self.checks += 1
         ver = self.guard.call("confirm", lambda: self.verifier.verify(frames, goal), step, notes)
         if ver is None:
             return ArrivalResult(
