@@ -90,3 +90,47 @@ def test_revisit_scans_a_goal_like_place_or_drives_there() -> None:
     assert out.status is FallbackStatus.FOLLOW and out.plan is not None and out.plan.ok
     np.testing.assert_array_equal(out.target_xy, [3.0, 3.0])
     assert sched.revisits == 2
+
+
+def test_best_coverage_place_ranks_relevance_then_distance() -> None:
+    sched = ScanScheduler(ExploreConfig(revisit_spacing_m=0.75))
+    sched.scans.append((0.0, 0.0))
+    places = [
+        (0.9, (0.2, 0.0)),  # scanned already: excluded
+        (0.5, (3.0, 0.0)),
+        (0.5, (1.5, 0.0)),  # same relevance, nearer
+        (0.2, (1.0, 1.0)),
+    ]
+    here = np.array([0.0, 0.0])
+    np.testing.assert_array_equal(sched.best_coverage_place(places, here), [1.5, 0.0])
+    sched.scans.append((1.5, 0.0))
+    np.testing.assert_array_equal(sched.best_coverage_place(places, here), [3.0, 0.0])
+    assert sched.best_coverage_place([], here) is None
+
+
+def test_coverage_follows_the_goal_like_places_before_giving_up() -> None:
+    cm = costmap()
+    sched = ScanScheduler(
+        ExploreConfig(
+            look_around_turns=12, max_revisits=0, max_coverage_places=1, no_frontier_turns=0
+        )
+    )
+    here = np.array([1.0, 1.0])
+    cm.begin_step(here)
+    sched.scans.append((1.0, 1.0))
+    asked: list[int] = []
+
+    def places() -> list[tuple[float, tuple[float, float]]]:
+        asked.append(1)
+        return [(0.1, (1.2, 1.0)), (0.3, (3.0, 3.0))]
+
+    notes: list = []
+    out = sched.no_frontier(here, 0.0, cm, notes, places)
+    assert out.status is FallbackStatus.FOLLOW and out.target_xy is not None
+    np.testing.assert_array_equal(out.target_xy, [3.0, 3.0])
+    assert sched.coverage_visits == 1 and EventKind.REVISIT in [e.kind for e in notes]
+    # Arrived: the place is scanned; with the coverage budget used, the next call gives up.
+    there = np.array([3.0, 3.0])
+    assert sched.no_frontier(there, 0.0, cm, notes, places).status is FallbackStatus.SCAN
+    assert sched.no_frontier(there, 0.0, cm, notes, places).status is FallbackStatus.GIVE_UP
+    assert len(asked) == 1

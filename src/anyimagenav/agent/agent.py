@@ -253,7 +253,11 @@ class AnyImageNavAgent:
         if plan is not None:
             self.scans.frontier_found()
             return self.motion.follow(plan, xy, yaw)
-        out = self.scans.no_frontier(xy, yaw, self.costmap, rec.events)
+
+        def places() -> list[tuple[float, tuple[float, float]]]:
+            return self.explorer.viewpoint_places(self.occupancy, self.costmap.free_grid())
+
+        out = self.scans.no_frontier(xy, yaw, self.costmap, rec.events, places)
         if out.status is FallbackStatus.FOLLOW:
             assert out.plan is not None and out.target_xy is not None
             rec.frontier_xy = (float(out.target_xy[0]), float(out.target_xy[1]))

@@ -91,6 +91,34 @@ class Explorer:
         score = self.relevance.last_gate_score
         return float(self.relevance.s_rel), bool(self.gate.update(score))
 
+    def viewpoint_places(
+        self, occupancy: OccupancyMap, free: NDArray[np.bool_]
+    ) -> list[tuple[float, tuple[float, float]]]:
+        """Candidate viewpoints for the coverage: known-free cells on a lattice.
+
+        The lattice spacing is ``explore.coverage_spacing_m``; each place is scored
+        by the fused relevance ``G`` there (0 without a relevance grid).
+
+        Args:
+            occupancy: The map (its explored cells and grid).
+            free: (rows, cols) traversable cells on the map's grid.
+        """
+        if not occupancy.has_grid:
+            return []
+        spec = occupancy.spec
+        stride = max(1, round(self.config.explore.coverage_spacing_m / spec.cell_m))
+        known = occupancy.explored & free
+        off = stride // 2
+        sub = known[off::stride, off::stride]
+        rows, cols = np.nonzero(sub)
+        if rows.size == 0:
+            return []
+        rc = np.stack([rows * stride + off, cols * stride + off], axis=1)
+        rel = self.relevance.values_on(spec) if self.relevance.has_grid else None
+        score = rel[rc[:, 0], rc[:, 1]] if rel is not None else np.zeros(rc.shape[0])
+        xy = spec.cell_to_world(rc)
+        return [(float(v), (float(p[0]), float(p[1]))) for v, p in zip(score, xy, strict=True)]
+
     # ------------------------------------------------------------------ targets
     def abandon_target(self) -> None:
         """Blacklist the current target (stuck on the way)."""

@@ -42,7 +42,7 @@ class ViewAgreement:
 
 
 def _grey(rgb: NDArray[np.uint8]) -> NDArray[np.float64]:
-    return rgb.astype(np.float64).mean(axis=2) / 255.0
+    return np.asarray(rgb.astype(np.float64).mean(axis=2) / 255.0, np.float64)
 
 
 def _area_resize(img: NDArray[np.float64], width: int, height: int) -> NDArray[np.float64]:
@@ -65,8 +65,13 @@ def _blur(img: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
     k = np.exp(-0.5 * (x / sigma) ** 2)
     k /= k.sum()
     pad = np.pad(img, r, mode="edge")
-    rows = sum(k[i] * pad[:, i : i + img.shape[1]] for i in range(2 * r + 1))
-    return sum(k[i] * rows[i : i + img.shape[0], :] for i in range(2 * r + 1))
+    rows = np.zeros((pad.shape[0], img.shape[1]))
+    for i in range(2 * r + 1):
+        rows += k[i] * pad[:, i : i + img.shape[1]]
+    out = np.zeros(img.shape)
+    for i in range(2 * r + 1):
+        out += k[i] * rows[i : i + img.shape[0], :]
+    return out
 
 
 def view_agreement(
@@ -113,15 +118,15 @@ def view_agreement(
         raise ConfigError(
             f"view_agreement: depth_range_m must satisfy 0 <= lo < hi, got {depth_range_m}"
         )
-    for name, img in (("frame_rgb", frame_rgb), ("photo_rgb", photo_rgb)):
+    for name, arr in (("frame_rgb", frame_rgb), ("photo_rgb", photo_rgb)):
         if not (
-            isinstance(img, np.ndarray)
-            and img.ndim == 3
-            and img.shape[2] == 3
-            and img.dtype == np.uint8
+            isinstance(arr, np.ndarray)
+            and arr.ndim == 3
+            and arr.shape[2] == 3
+            and arr.dtype == np.uint8
         ):
             raise ShapeError(
-                name, "an (H, W, 3) uint8 array", getattr(img, "shape", type(img).__name__)
+                name, "an (H, W, 3) uint8 array", getattr(arr, "shape", type(arr).__name__)
             )
     depth = np.asarray(frame_depth_m, np.float64)
     if depth.shape != frame_rgb.shape[:2]:

@@ -3,7 +3,9 @@
 :class:`ScanScheduler` runs the initial look-around, starts a scan (a full turn,
 verifying as it turns) where the gate opened but verification rejected, and,
 once no frontier is reachable, revisits the most goal-like places seen and
-scans there before giving up. It keeps its own record of the gate score at
+scans there, then covers viewpoints: known-free places the camera has not
+looked around from (``coverage_spacing_m`` apart, most relevant first), until
+``max_coverage_places`` or the step budget, before giving up. It keeps its own record of the gate score at
 each place (:meth:`ScanScheduler.note_view`), never the agent's trace.
 """
 
@@ -11,6 +13,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,12 +62,25 @@ class ExploreConfig:
     """With no frontier left, revisit this many of the most goal-like places seen and scan there."""
     revisit_spacing_m: float = 0.75
     """Revisited places are at least this far from every earlier scan."""
+    max_coverage_places: int = 40
+    """With no frontier and no goal-like place left, go to this many known-free places
+    no scan has looked around from (most relevant first) and scan there: a goal that
+    was passed but not registered is looked at again from other places and headings.
+    0 gives up as soon as the revisits are used."""
+    coverage_spacing_m: float = 1.0
+    """Spacing of the candidate places of the viewpoint coverage."""
     no_frontier_turns: int = 12
     """With no frontier left, turn in place this many steps before giving up (STOP)."""
 
     def __post_init__(self) -> None:
         if (
-            min(self.look_around_turns, self.no_frontier_turns, self.max_scans, self.max_revisits)
+            min(
+                self.look_around_turns,
+                self.no_frontier_turns,
+                self.max_scans,
+                self.max_revisits,
+                self.max_coverage_places,
+            )
             < 0
         ):
             raise ConfigError("ExploreConfig: turn, scan and revisit counts must be >= 0")
@@ -72,6 +88,7 @@ class ExploreConfig:
             raise ConfigError("ExploreConfig.scan_verify_every_steps must be >= 1")
         check_positive("ExploreConfig", "scan_spacing_m", self.scan_spacing_m, zero_ok=True)
         check_positive("ExploreConfig", "revisit_spacing_m", self.revisit_spacing_m, zero_ok=True)
+        check_positive("ExploreConfig", "coverage_spacing_m", self.coverage_spacing_m)
         if self.max_frontier_plan_failures < 1 or self.frontier_every_steps < 1:
             raise ConfigError(
                 "ExploreConfig: max_frontier_plan_failures and frontier_every_steps must be >= 1"
@@ -133,7 +150,9 @@ class ScanScheduler:
         self.scans: list[tuple[float, float]] = []
         """Places scanned (or given up as revisit targets)."""
         self.revisits = 0
-        """Revisits started."""
+        """Revisits started (goal-like places seen before)."""
+        self.coverage_visits = 0
+        """Viewpoint-coverage places started."""
         self._revisit: NDArray[np.float64] | None = None
         self._views: list[tuple[float, tuple[float, float]]] = []
         self._no_frontier_turns = 0
@@ -174,42 +193,85 @@ class ScanScheduler:
         self._no_frontier_turns = 0
 
     def no_frontier(
-        self, xy: NDArray[np.float64], yaw_rad: float, costmap: Costmap, notes: list[Event]
+        self,
+        xy: NDArray[np.float64],
+        yaw_rad: float,
+        costmap: Costmap,
+        notes: list[Event],
+        places: Callable[[], Sequence[tuple[float, tuple[float, float]]]] | None = None,
     ) -> FallbackOutcome:
-        """No frontier is reachable: clear the blocked cells, revisit, turn, or give up."""
+        """No frontier is reachable: clear the blocked cells, revisit, cover, turn, or give up.
+
+        Args:
+            xy: (2,) where the agent stands.
+            yaw_rad: Its heading.
+            costmap: Plans to the revisited places.
+            notes: Diagnostic events are appended here.
+            places: Candidate viewpoints ``(relevance, (x, y))`` for the coverage,
+                asked for only once the goal-like places are used up.
+        """
         self._no_frontier_turns += 1
         notes.append(Event(EventKind.NO_FRONTIER, "no reachable frontier"))
         if costmap.blocked.clear():
             # nav2's "clear costmap" recovery: the cells marked after collisions may be
             # what cuts the agent off; forget them and re-plan next step.
             notes.append(Event(EventKind.BLOCKED_CLEARED, "cleared blocked cells"))
-        revisit = self._revisit_step(xy, yaw_rad, costmap, notes)
+        revisit = self._revisit_step(xy, yaw_rad, costmap, notes, places)
         if revisit is not None:
             return revisit
         if self._no_frontier_turns > self.config.no_frontier_turns:
             return FallbackOutcome(FallbackStatus.GIVE_UP)
         return FallbackOutcome(FallbackStatus.TURN)
 
-    def _revisit_step(
-        self, xy: NDArray[np.float64], yaw: float, costmap: Costmap, notes: list[Event]
-    ) -> FallbackOutcome | None:
-        """Go back to the most goal-like unscanned place and scan there."""
+    def _next_place(
+        self,
+        xy: NDArray[np.float64],
+        notes: list[Event],
+        places: Callable[[], Sequence[tuple[float, tuple[float, float]]]] | None,
+    ) -> NDArray[np.float64] | None:
+        """The next revisit: a goal-like place seen before, else a coverage viewpoint."""
         ex = self.config
-        for _ in range(3):
-            if self._revisit is None:
-                if self.revisits >= ex.max_revisits:
-                    return None
-                self._revisit = self.best_unscanned_place()
-                if self._revisit is None:
-                    return None
+        if self.revisits < ex.max_revisits:
+            place = self.best_unscanned_place()
+            if place is not None:
                 self.revisits += 1
                 notes.append(
                     Event(
                         EventKind.REVISIT,
-                        f"revisit {self.revisits}/{ex.max_revisits}: "
-                        f"({self._revisit[0]:.2f}, {self._revisit[1]:.2f})",
+                        f"revisit {self.revisits}/{ex.max_revisits}: ({place[0]:.2f}, {place[1]:.2f})",
                     )
                 )
+                return place
+        if places is None or self.coverage_visits >= ex.max_coverage_places:
+            return None
+        place = self.best_coverage_place(places(), xy)
+        if place is None:
+            return None
+        self.coverage_visits += 1
+        notes.append(
+            Event(
+                EventKind.REVISIT,
+                f"viewpoint {self.coverage_visits}/{ex.max_coverage_places}: "
+                f"({place[0]:.2f}, {place[1]:.2f})",
+            )
+        )
+        return place
+
+    def _revisit_step(
+        self,
+        xy: NDArray[np.float64],
+        yaw: float,
+        costmap: Costmap,
+        notes: list[Event],
+        places: Callable[[], Sequence[tuple[float, tuple[float, float]]]] | None = None,
+    ) -> FallbackOutcome | None:
+        """Go to the most goal-like unscanned place (or viewpoint) and scan there."""
+        ex = self.config
+        for _ in range(3):
+            if self._revisit is None:
+                self._revisit = self._next_place(xy, notes, places)
+                if self._revisit is None:
+                    return None
             target = self._revisit
             if float(np.hypot(*(target - xy))) <= ex.frontier_reached_m:
                 self._revisit = None
@@ -235,6 +297,21 @@ class ScanScheduler:
             return False
         self.turns_left -= 1  # this step makes the scan's first turn
         return True
+
+    def best_coverage_place(
+        self, places: Sequence[tuple[float, tuple[float, float]]], xy: NDArray[np.float64]
+    ) -> NDArray[np.float64] | None:
+        """The most relevant candidate at least ``revisit_spacing_m`` from every scan
+        (relevance rounded to 0.01; ties go to the nearest)."""
+        spacing = self.config.revisit_spacing_m
+        best: tuple[float, float, tuple[float, float]] | None = None
+        for score, p in places:
+            if any(math.dist(q, p) < spacing for q in self.scans):
+                continue
+            key = (round(float(score), 2), -math.dist(p, (xy[0], xy[1])))
+            if best is None or key > best[:2]:
+                best = (key[0], key[1], (float(p[0]), float(p[1])))
+        return None if best is None else np.array(best[2], dtype=np.float64)
 
     def best_unscanned_place(self) -> NDArray[np.float64] | None:
         """The place of the highest gate score at least ``revisit_spacing_m`` from every scan."""

@@ -474,7 +474,7 @@ class WeightFreeGeometry:
         ratio = self.config.goal_resolution_ratio
         if ratio is None or goal.intrinsics is None or not keyframes:
             return 1.0
-        kf_f = [float(views[k].intrinsics.fx) for k in keyframes if views[k].intrinsics is not None]
+        kf_f = [float(k.fx) for k in (views[i].intrinsics for i in keyframes) if k is not None]
         if not kf_f:
             return 1.0
         return float(min(1.0, ratio * float(np.median(kf_f)) / float(goal.intrinsics.fx)))
