@@ -196,6 +196,7 @@ def make_agent(geom: FakeGeometry, mode: str = "continuous", **over: object) -> 
         max_steps=int(over.pop("max_steps", 200)),  # type: ignore[call-overload]
         occupancy=OccupancyMapConfig(initial_size_m=8.0, grow_chunk_m=2.0),
         target=over.pop("target", TargetPlacementConfig()),  # type: ignore[arg-type]
+        approach=over.pop("approach", ApproachConfig()),  # type: ignore[arg-type]
     )
     agent = AnyImageNavAgent(cfg, feature_backend=FakeFeatures(), geometry_backend=geom)
     agent.reset(goal_rgb(), K)
@@ -256,7 +257,13 @@ def test_full_cascade_continuous_reaches_goal_pose() -> None:
 
 def test_discrete_mode_stops_within_half_a_turn() -> None:
     world = FakeWorld((0.0, 0.0, math.pi), GOAL)
-    agent = make_agent(FakeGeometry(cam_pose(*GOAL)), mode="discrete")
+    # The fake world shows the goal photo whatever the exact pose: re-rendered from
+    # the estimate 15 deg off it would not match, so the photometric check is off here.
+    agent = make_agent(
+        FakeGeometry(cam_pose(*GOAL)),
+        mode="discrete",
+        approach=ApproachConfig(photometric_min_ncc=-1.0),
+    )
     actions = run(world, agent)
     assert all(isinstance(a, DiscreteAction) for a in actions)
     assert actions[-1] is DiscreteAction.STOP and agent.stop_reason is StopReason.ALIGNED

@@ -188,3 +188,18 @@ def test_placement_turns_a_localization_into_a_new_estimate() -> None:
     out = step(c, 3, memory(), place=place, has_estimate=True)
     assert out.status is CascadeStatus.NEW_ESTIMATE and c.refiner.estimate == "estimate@0.6"
     assert placed == [0.3, 0.4, 0.6]
+
+
+def test_gate_follows_the_backend_cost_unless_set() -> None:
+    class Cheap:
+        cheap_calls = True
+
+    auto = CascadeConfig()
+    assert auto.gate_always_open is None and auto.verify_cooldown_steps is None
+    cheap = auto.for_backend(Cheap())
+    assert cheap.gate_always_open is True and cheap.verify_cooldown_steps == 1
+    costly = auto.for_backend(object())  # no cheap_calls: the paper's gate
+    assert costly.gate_always_open is False and costly.verify_cooldown_steps == 2
+    fixed = CascadeConfig(gate_always_open=False, verify_cooldown_steps=3).for_backend(Cheap())
+    assert fixed.gate_always_open is False and fixed.verify_cooldown_steps == 3
+    assert auto.cooldown_steps == 2 and cheap.cooldown_steps == 1

@@ -217,7 +217,7 @@ class AnyImageNavAgent:
             rec.events.append(Event(EventKind.FEATURE_FAULT, f"feature fault: {exc!r}"))
             _LOG.warning("feature backend fault at step %d: %r", self._t, exc)
             return
-        rec.gate_open = gate_open or self.config.cascade.gate_always_open
+        rec.gate_open = gate_open or bool(self.cascade.config.gate_always_open)
 
     # ------------------------------------------------------------------ the mode table
     def _decide(self, xy: Vec, yaw: float, rec: StepRecord) -> AgentAction:

@@ -89,7 +89,8 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
     )
     occupancy = OccupancyMap(cfg.occupancy_config())
     motion = MotionAdapter(cfg.actions)
-    guard = GeometryGuard(cfg.cascade)
+    cascade_cfg = cfg.cascade.for_backend(geometry_backend)
+    guard = GeometryGuard(cascade_cfg)
     blocked = BlockedCells(
         cfg.stuck.blocked_radius_m,
         body_radius_m=cfg.body_radius_m,
@@ -108,7 +109,7 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
         motion=motion,
         guard=guard,
         cascade=CascadeController(
-            cfg.cascade,
+            cascade_cfg,
             verifier,
             localizer,
             refiner,

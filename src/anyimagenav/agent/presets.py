@@ -93,6 +93,12 @@ ABLATIONS: tuple[Preset, ...] = (
         _GEOM,
     ),
     Preset(
+        "gated",
+        "relevance gate on (the paper's cascade) instead of verifying every second step",
+        {"agent": {"cascade": {"gate_always_open": False, "verify_cooldown_steps": 2}}},
+        _GEOM,
+    ),
+    Preset(
         "no_refinement",
         "w/o Confidence-Monitored Refinement",
         {"agent": {"refiner": {"enabled": False}}},
@@ -110,11 +116,13 @@ PRESETS: dict[str, Preset] = {
     ),
     # The weight-free geometry backend costs ~20 ms a call, so verifying every second
     # step is cheap, and the hand-crafted relevance score is a weak near/far signal for
-    # the gate (docs/results.md: 18/20 with this, 17/20 with the quantile gate).
+    # the gate. Since CascadeConfig decides these by the backend's cost (cheap_calls),
+    # the default picks the same for the weight-free backend; this preset forces them
+    # for any backend.
     "weightfree": Preset(
         "weightfree",
-        "the settings docs/results.md measures with the weight-free backends: verify "
-        "every second step instead of waiting for the relevance gate",
+        "verify every second step instead of waiting for the relevance gate (what the "
+        "default picks for a backend with cheap calls, forced for any backend)",
         {"agent": {"cascade": {"gate_always_open": True, "verify_cooldown_steps": 1}}},
     ),
     **{p.name: p for p in ABLATIONS},

@@ -22,7 +22,7 @@ import enum
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Generic, TypeVar
 
 from anyimagenav.backends.base import GeometryView
@@ -51,8 +51,10 @@ E = TypeVar("E")
 class CascadeConfig:
     """When the geometry backend is called (the gate exists to keep calls rare)."""
 
-    verify_cooldown_steps: int = 2
-    """After a rejected verification, wait this many steps before verifying again."""
+    verify_cooldown_steps: int | None = None
+    """After a rejected verification, wait this many steps before verifying again.
+    None: by the backend's cost (:meth:`CascadeConfig.for_backend`): 1 for a cheap
+    backend, else 2."""
     fault_cooldown_steps: int = 5
     """After a backend fault (exception, timeout, non-finite output), wait this many steps."""
     refine_every_steps: int = 1
@@ -70,17 +72,43 @@ class CascadeConfig:
     Off by default: measured with the weight-free backend, the long window's
     rejections were mostly right (the short window had registered a repeated
     texture 3 m away with high confidence)."""
-    gate_always_open: bool = False
-    """Ignore S_rel and verify whenever the cooldown allows (an ablation; costs many calls)."""
+    gate_always_open: bool | None = None
+    """Ignore S_rel and verify whenever the cooldown allows. None: by the backend's
+    cost (:meth:`CascadeConfig.for_backend`): open for a backend whose calls are
+    cheap (``cheap_calls = True``, the weight-free one at ~20 ms), gated otherwise
+    (a foundation model on a small GPU). False is the paper's gate."""
 
     def __post_init__(self) -> None:
         for name in ("verify_cooldown_steps", "fault_cooldown_steps", "retry_after_steps"):
-            if getattr(self, name) < 0:
+            value = getattr(self, name)
+            if value is not None and value < 0:
                 raise ConfigError(f"CascadeConfig.{name} must be >= 0")
         if self.refine_every_steps < 1 or self.max_geometry_calls < 0:
             raise ConfigError("CascadeConfig: refine_every_steps >= 1, max_geometry_calls >= 0")
         if self.geometry_timeout_s is not None:
             check_positive("CascadeConfig", "geometry_timeout_s", self.geometry_timeout_s)
+
+    def for_backend(self, backend: object) -> CascadeConfig:
+        """This config with its backend-dependent settings (None) decided for ``backend``.
+
+        A backend declares cheap calls with a class attribute ``cheap_calls = True``;
+        then verifying every second step costs little and the relevance gate, a weak
+        near/far signal with hand-crafted features, is not needed (measured in
+        docs/results.md). Without the attribute the paper's gate is used.
+        """
+        cheap = bool(getattr(backend, "cheap_calls", False))
+        return replace(
+            self,
+            gate_always_open=cheap if self.gate_always_open is None else self.gate_always_open,
+            verify_cooldown_steps=(1 if cheap else 2)
+            if self.verify_cooldown_steps is None
+            else self.verify_cooldown_steps,
+        )
+
+    @property
+    def cooldown_steps(self) -> int:
+        """``verify_cooldown_steps`` (2 while undecided)."""
+        return 2 if self.verify_cooldown_steps is None else self.verify_cooldown_steps
 
 
 class GeometryGuard:
@@ -299,7 +327,7 @@ class CascadeController(Generic[E]):
                 Event(EventKind.VERIFICATION_REJECTED, f"verification rejected: {ver.reason}")
             )
             if not has_estimate:
-                self._cooldown_until = step + cfg.verify_cooldown_steps + 1
+                self._cooldown_until = step + cfg.cooldown_steps + 1
             return CascadeOutcome(CascadeStatus.REJECTED, ver, verify_called=True)
         if step - self._last_failure_step >= cfg.retry_after_steps:
             self.refiner.clear_failures()
@@ -344,7 +372,7 @@ class CascadeController(Generic[E]):
             )
             self.record_failure(ver.s_conf, step)
             if not has_estimate:
-                self._cooldown_until = step + cfg.verify_cooldown_steps + 1
+                self._cooldown_until = step + cfg.cooldown_steps + 1
             return CascadeOutcome(
                 CascadeStatus.LOCALIZATION_FAILED,
                 ver,

@@ -293,6 +293,8 @@ class WeightFreeGeometry:
     """
 
     name = "weightfree"
+    cheap_calls = True
+    """Calls take ~20 ms on one CPU core: the cascade may verify every second step."""
 
     def __init__(self, config: WeightFreeGeometryConfig | None = None, **options: Any) -> None:
         base = config if config is not None else WeightFreeGeometryConfig()
