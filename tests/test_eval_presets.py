@@ -87,7 +87,7 @@ def test_ablation_rows_are_the_papers() -> None:
     names = [p.name for p in ABLATIONS]
     assert names == ["full", "s_only", "d_only", "e_only", "plain_fmm", "theta_0010",
                      "theta_0018", "clip", "tau_005", "tau_015", "short_mem_2", "short_mem_6",
-                     "no_refinement"]  # fmt: skip
+                     "no_refinement", "gated"]  # fmt: skip
 
 
 def test_every_ablation_preset_builds_a_valid_agent_config() -> None:
@@ -107,6 +107,7 @@ def test_every_ablation_preset_builds_a_valid_agent_config() -> None:
         "short_mem_2": lambda a: a.keyframes.short_m == 2,
         "short_mem_6": lambda a: a.keyframes.short_m == 6,
         "no_refinement": lambda a: a.refiner.enabled is False,
+        "gated": lambda a: a.cascade.gate_always_open is False,
     }
     for p in ABLATIONS:
         agent_cfg, _, _ = agent_runner.build_configs(p.config)

@@ -93,22 +93,25 @@ ABLATIONS: tuple[Preset, ...] = (
         _GEOM,
     ),
     Preset(
-        "gated",
-        "relevance gate on (the paper's cascade) instead of verifying every second step",
-        {"agent": {"cascade": {"gate_always_open": False, "verify_cooldown_steps": 2}}},
-        _GEOM,
-    ),
-    Preset(
         "no_refinement",
         "w/o Confidence-Monitored Refinement",
         {"agent": {"refiner": {"enabled": False}}},
         _GEOM,
     ),
+    Preset(
+        "gated",
+        "relevance gate on (the paper's cascade) instead of verifying every second step",
+        {"agent": {"cascade": {"gate_always_open": False, "verify_cooldown_steps": 2}}},
+        _GEOM,
+    ),
 )
-"""The paper's ablation rows, in its table order (``full`` first)."""
+"""The paper's ablation rows, in its table order (``full`` first), then ``gated`` (beyond the
+paper: the relevance gate on, where the default verifies every second step)."""
 
 PRESETS: dict[str, Preset] = {
-    "default": Preset("default", "the paper's defaults", {}),
+    "default": Preset(
+        "default", "the defaults (the paper's, with the gate decided by the backend's cost)", {}
+    ),
     "continuous": Preset(
         "continuous",
         "continuous actions (MoveBy) for the finest last meter",
