@@ -102,8 +102,9 @@ def test_confirmed_within_tolerance() -> None:
 def test_rejections_are_remembered() -> None:
     arrival, res, _ = check(Verifier(), Localizer(0.6))  # registers 0.6 m > 0.5 m away
     assert res.verdict is ArrivalVerdict.REJECTED and res.offset_m == pytest.approx(0.6)
-    assert arrival.was_rejected_near(np.array([0.4, 0.0]))
-    assert not arrival.was_rejected_near(np.array([0.6, 0.0]))
+    # The target (0, 0) is remembered: estimates within refuse_radius_m (0.25) are refused.
+    assert arrival.was_rejected_near(np.array([0.2, 0.0]))
+    assert not arrival.was_rejected_near(np.array([0.3, 0.0]))
     _, res, _ = check(Verifier(accepted=False), Localizer(0.0))
     assert res.verdict is ArrivalVerdict.REJECTED and res.offset_m == float("inf")
     # Photometric: a different view here is rejected before any backend call.

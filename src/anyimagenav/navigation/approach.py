@@ -50,6 +50,11 @@ class ApproachConfig:
     if not, drop the estimate and explore on (see :class:`~anyimagenav.navigation.ArrivalCheck`)."""
     confirm_tolerance_m: float = 0.5
     """The arrival check passes when the goal registers within this of the agent."""
+    refuse_radius_m: float = 0.25
+    """A later estimate within this of a target that failed an arrival check is refused.
+    Small on purpose: an estimate a few decimetres off fails the check, and a better
+    one of the same place must not be refused with it; a repeat of a tiled texture or
+    a look-alike place lies a tile or more away."""
     photometric_min_ncc: float = 0.8
     """Before the geometric arrival check, the current RGB-D frame re-rendered from
     the estimated goal camera must match the goal photo with at least this NCC
@@ -78,6 +83,7 @@ class ApproachConfig:
         ):
             check_positive("ApproachConfig", name, getattr(self, name))
         check_positive("ApproachConfig", "confirm_tolerance_m", self.confirm_tolerance_m)
+        check_positive("ApproachConfig", "refuse_radius_m", self.refuse_radius_m, zero_ok=True)
         if not -1.0 <= self.photometric_min_ncc <= 1.0:
             raise ConfigError("ApproachConfig.photometric_min_ncc must be in [-1, 1]")
         if not 0.0 <= self.photometric_min_coverage <= 1.0:

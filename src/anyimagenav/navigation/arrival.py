@@ -148,8 +148,8 @@ class ArrivalCheck:
         """Targets that failed a check."""
 
     def was_rejected_near(self, xy: NDArray[np.float64]) -> bool:
-        """Whether ``xy`` lies within ``confirm_tolerance_m`` of a target that failed a check."""
-        near = self.config.confirm_tolerance_m
+        """Whether ``xy`` lies within ``refuse_radius_m`` of a target that failed a check."""
+        near = self.config.refuse_radius_m
         return any(math.dist(p, (xy[0], xy[1])) < near for p in self.rejected_xy)
 
     def check(
