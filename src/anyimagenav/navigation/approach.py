@@ -59,7 +59,7 @@ class ApproachConfig:
     """Before the geometric arrival check, the current RGB-D frame re-rendered from
     the estimated goal camera must match the goal photo with at least this NCC
     (:func:`~anyimagenav.geometry.view_agreement`; any goal camera, either action
-    space); -1 disables it. Measured at the goal >= 0.96 (5th percentile), at
+    space); -1 disables it. Measured at the goal 0.92-0.98 (5th percentile), at
     other places a median of 0.15 and at most 0.90."""
     photometric_min_coverage: float = 0.25
     """The photometric check judges only when the re-rendered frame covers at least

@@ -10,10 +10,12 @@ Two confirmations before STOP (both beyond the paper, see docs/components/agent.
   estimate says the photo was taken, not from where the robot happens to stop.
   Measured on the development split's scenes: at the goal (2 cm / 0.5 deg or
   20 cm / 15 deg off, agent or Instance goal cameras) the 5th percentile was
-  0.96; at 120 other places a median of 0.15 and a maximum of 0.90.
-* geometric: the short window, whose newest frame now looks along the estimated
-  goal heading, is verified again and the goal localized from that prediction;
-  it must register within ``confirm_tolerance_m`` of the agent.
+  0.92-0.98; at 120 other places a median of 0.15 and a maximum of 0.90. It
+  costs no backend call and runs on every arrival;
+* geometric (one backend call, ``max_confirmations`` per episode): the short
+  window, whose newest frame now looks along the estimated goal heading, is
+  verified again and the goal localized from that prediction; it must register
+  within ``confirm_tolerance_m`` of the agent.
 
 :meth:`ArrivalCheck.check` returns an :class:`ArrivalResult`; a rejected place
 is remembered so that a later estimate there is refused.
