@@ -40,6 +40,10 @@ _EXPLORE = "Frontier Exploration ablations"
 _GEOM = "Geometric Verification and Localization ablations"
 
 
+_GATED = {"gate_always_open": False, "verify_cooldown_steps": 2}
+"""The paper's relevance gate and cool-down, whatever the backend's cost."""
+
+
 def _scorer(w_s: float, w_d: float, w_h: float, w_e: float) -> dict[str, Any]:
     # Eq. 5 weights; a single-factor row keeps one term and zeroes the others.
     return {"agent": {"scorer": {"w_s": w_s, "w_d": w_d, "w_h": w_h, "w_e": w_e}}}
@@ -59,13 +63,17 @@ ABLATIONS: tuple[Preset, ...] = (
     Preset(
         "theta_0010",
         "relevance threshold theta = 0.0010",
-        {"agent": {"gate": {"mode": "absolute", "absolute_theta": 0.0010}}},
+        # A threshold only matters with the gate on (the default opens it for a cheap
+        # backend), so the row turns it on.
+        {"agent": {"gate": {"mode": "absolute", "absolute_theta": 0.0010}, "cascade": _GATED}},
         _EXPLORE,
     ),
     Preset(
         "theta_0018",
         "relevance threshold theta = 0.0018",
-        {"agent": {"gate": {"mode": "absolute", "absolute_theta": 0.0018}}},
+        # A threshold only matters with the gate on (the default opens it for a cheap
+        # backend), so the row turns it on.
+        {"agent": {"gate": {"mode": "absolute", "absolute_theta": 0.0018}, "cascade": _GATED}},
         _EXPLORE,
     ),
     Preset(
@@ -101,7 +109,7 @@ ABLATIONS: tuple[Preset, ...] = (
     Preset(
         "gated",
         "relevance gate on (the paper's cascade) instead of verifying every second step",
-        {"agent": {"cascade": {"gate_always_open": False, "verify_cooldown_steps": 2}}},
+        {"agent": {"cascade": _GATED}},
         _GEOM,
     ),
 )
