@@ -53,11 +53,11 @@ class Localizer:
         return LocalizationResult(accepted=True, reason="", goal_world_from_cam=POSE)
 
 
-def memory(n: int = 4) -> KeyframeMemory:
+def memory(n: int = 4, x0: float = 0.0) -> KeyframeMemory:
     mem = KeyframeMemory()
     for i in range(n):
         pose = np.eye(4)
-        pose[0, 3] = 0.1 * i
+        pose[0, 3] = x0 + 0.1 * i
         mem.add(
             Observation(np.zeros((8, 8, 3), np.uint8), np.ones((8, 8), np.float32), pose, K, step=i)
         )
@@ -65,7 +65,8 @@ def memory(n: int = 4) -> KeyframeMemory:
 
 
 def controller(verifier: Any, localizer: Any, **cfg: Any) -> CascadeController[str]:
-    config = CascadeConfig(**cfg)
+    # These memories repeat the same poses: the seen-view rule has its own test.
+    config = CascadeConfig(**{"seen_view_radius_m": 0.0, **cfg})
     return CascadeController(config, verifier, localizer, PoseRefiner(), GeometryGuard(config))
 
 
@@ -203,3 +204,16 @@ def test_gate_follows_the_backend_cost_unless_set() -> None:
     fixed = CascadeConfig(gate_always_open=False, verify_cooldown_steps=3).for_backend(Cheap())
     assert fixed.gate_always_open is False and fixed.verify_cooldown_steps == 3
     assert auto.cooldown_steps == 2 and cheap.cooldown_steps == 1
+
+
+def test_no_verification_of_a_view_already_rejected() -> None:
+    ver = Verifier((False, 0.05))
+    c = controller(ver, Localizer(), verify_cooldown_steps=0, seen_view_radius_m=0.25)
+    assert step(c, 0, memory()).status is CascadeStatus.REJECTED  # newest frame at x = 0.3
+    assert step(c, 1, memory(x0=0.1)).status is CascadeStatus.IDLE  # newest at 0.4: seen
+    assert step(c, 2, memory(x0=0.3)).status is CascadeStatus.REJECTED  # 0.6: new
+    assert ver.calls == 2
+    # With an estimate (refinement), the rule does not apply.
+    assert step(c, 3, memory(), has_estimate=True).verify_called
+    c.reset()
+    assert step(c, 4, memory()).status is CascadeStatus.REJECTED  # a new episode forgets

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import enum
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -78,7 +79,19 @@ class CascadeConfig:
     cheap (``cheap_calls = True``, the weight-free one at ~20 ms), gated otherwise
     (a foundation model on a small GPU). False is the paper's gate."""
 
+    seen_view_radius_m: float = 0.25
+    """While searching, no verification when the newest frame was taken within this
+    distance (and ``seen_view_yaw_deg``) of the newest frame of an earlier rejected
+    verification: the view adds nothing, the call would be spent again (revisits and
+    viewpoint coverage drive over places already looked from). 0 disables it."""
+    seen_view_yaw_deg: float = 20.0
+    """Heading tolerance of ``seen_view_radius_m``."""
+
     def __post_init__(self) -> None:
+        if self.seen_view_radius_m < 0 or not 0 <= self.seen_view_yaw_deg <= 180:
+            raise ConfigError(
+                "CascadeConfig: seen_view_radius_m must be >= 0, seen_view_yaw_deg in [0, 180]"
+            )
         for name in ("verify_cooldown_steps", "fault_cooldown_steps", "retry_after_steps"):
             value = getattr(self, name)
             if value is not None and value < 0:
@@ -248,6 +261,33 @@ class CascadeController(Generic[E]):
         self._last_scan_verify = -(10**9)
         self._last_failure_step = -(10**9)
         self._last_refine_step = -(10**9)
+        self._rejected_views: list[tuple[float, float, float]] = []
+
+    @staticmethod
+    def _newest_view(memory: KeyframeMemory) -> tuple[float, float, float] | None:
+        if len(memory) == 0:
+            return None
+        pose = memory.frames[-1].world_from_cam
+        return float(pose[0, 3]), float(pose[1, 3]), math.atan2(pose[1, 2], pose[0, 2])
+
+    def _remember_rejected(self, memory: KeyframeMemory) -> None:
+        view = self._newest_view(memory)
+        if view is not None and self.config.seen_view_radius_m > 0:
+            self._rejected_views.append(view)
+
+    def _seen_before(self, memory: KeyframeMemory) -> bool:
+        """Whether the newest frame repeats the newest frame of a rejected verification."""
+        cfg = self.config
+        view = self._newest_view(memory)
+        if view is None or cfg.seen_view_radius_m <= 0:
+            return False
+        x, y, yaw = view
+        tol = math.radians(cfg.seen_view_yaw_deg)
+        for vx, vy, vyaw in self._rejected_views:
+            dyaw = abs((yaw - vyaw + math.pi) % (2 * math.pi) - math.pi)
+            if math.hypot(x - vx, y - vy) <= cfg.seen_view_radius_m and dyaw <= tol:
+                return True
+        return False
 
     def restart_scan_clock(self, step: int) -> None:
         """A scan started at ``step``: its first verification is due ``scan_verify_every_steps`` later."""
@@ -312,6 +352,8 @@ class CascadeController(Generic[E]):
             if step - self._last_refine_step < cfg.refine_every_steps:
                 return idle
             self._last_refine_step = step
+        if not has_estimate and self._seen_before(memory):
+            return idle
         if self.guard.exhausted:
             if not has_kind(notes, EventKind.BUDGET_EXHAUSTED):
                 notes.append(Event(EventKind.BUDGET_EXHAUSTED, "geometry budget exhausted"))
@@ -328,6 +370,7 @@ class CascadeController(Generic[E]):
             )
             if not has_estimate:
                 self._cooldown_until = step + cfg.cooldown_steps + 1
+                self._remember_rejected(memory)
             return CascadeOutcome(CascadeStatus.REJECTED, ver, verify_called=True)
         if step - self._last_failure_step >= cfg.retry_after_steps:
             self.refiner.clear_failures()
