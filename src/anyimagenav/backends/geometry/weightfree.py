@@ -93,8 +93,12 @@ class WeightFreeGeometryConfig:
 
     max_keypoints: int = 1000
     """SIFT keypoints kept per image (strongest first)."""
-    sift_contrast_threshold: float = 0.03
-    """SIFT's contrast threshold (OpenCV default 0.04; lower finds more on dim walls)."""
+    sift_contrast_threshold: float = 0.01
+    """SIFT's contrast threshold (OpenCV default 0.04; lower finds more on dim walls).
+    Measured on the development split's scenes (keyframes rendered 0.3-2 m behind the
+    goal, one keyframe per registration, 234 registrations): recall 0.55 at 0.03 and
+    0.80 at 0.01 (with ``goal_resolution_ratio``), 2 of 40 registrations against
+    unrelated views accepted (0 at 0.03); the arrival checks catch those."""
     max_image_side_px: int = 640
     """Larger images (a user's full-resolution photo) are downscaled to this longest
     side before SIFT; keypoints are mapped back to the input's pixels."""
