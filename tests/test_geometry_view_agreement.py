@@ -22,9 +22,22 @@ PLANE = np.full((64, 64), 2.0, np.float32)  # a wall 2 m ahead
 
 
 def test_identity_reproduces_the_frame() -> None:
-    a = view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, np.eye(4))
-    assert a.coverage == pytest.approx(1.0)
-    assert a.ncc == pytest.approx(1.0, abs=1e-9)
+    for opts in ({}, {"colour": True}, {"highpass_sigma_px": None}):
+        a = view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, np.eye(4), **opts)  # type: ignore[arg-type]
+        assert a.coverage == pytest.approx(1.0)
+        assert a.ncc == pytest.approx(1.0, abs=1e-9)
+
+
+def test_band_pass_ignores_shading_that_unrelated_rooms_share() -> None:
+    # Two unrelated textures under the same top-to-bottom shading: correlated once the
+    # shading is kept, not after the band-pass.
+    shade = np.linspace(1.0, 0.2, 64)[:, None, None]
+    other = np.repeat((np.kron(RNG.random((16, 16)), np.ones((4, 4))) * 255)[:, :, None], 3, 2)
+    a = (shade * (0.5 * IMG + 64)).astype(np.uint8)
+    b = (shade * (0.5 * other + 64)).astype(np.uint8)
+    low = view_agreement(a, PLANE, K, np.eye(4), b, K, np.eye(4), highpass_sigma_px=None)
+    band = view_agreement(a, PLANE, K, np.eye(4), b, K, np.eye(4))
+    assert low.ncc > 0.6 and band.ncc < 0.3
 
 
 def test_wrong_photo_and_wrong_pose_disagree() -> None:

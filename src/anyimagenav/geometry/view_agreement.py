@@ -4,7 +4,7 @@ The frame's pixels are lifted with their depth and pose, projected into the
 hypothesised camera (any intrinsics: another field of view, another size,
 another height) with a z-buffer, and the re-rendered grey image is correlated
 with the photo (zero-mean NCC over the pixels the frame covers, after a light
-blur on both). When the hypothesis is right, the two agree up to sensor noise
+blur and a band-pass that removes large-scale shading on both). When the hypothesis is right, the two agree up to sensor noise
 and lighting; when it is wrong they show different things.
 
 This is the camera-independent form of "the current view matches the goal
@@ -41,8 +41,11 @@ class ViewAgreement:
     """Fraction of the photo's pixels (at the comparison resolution) the frame covers."""
 
 
-def _grey(rgb: NDArray[np.uint8]) -> NDArray[np.float64]:
-    return np.asarray(rgb.astype(np.float64).mean(axis=2) / 255.0, np.float64)
+def _channels(rgb: NDArray[np.uint8], colour: bool) -> list[NDArray[np.float64]]:
+    f = rgb.astype(np.float64) / 255.0
+    if not colour:
+        return [np.asarray(f.mean(axis=2), np.float64)]
+    return [np.ascontiguousarray(f[:, :, c]) for c in range(3)]
 
 
 def _area_resize(img: NDArray[np.float64], width: int, height: int) -> NDArray[np.float64]:
@@ -86,6 +89,8 @@ def view_agreement(
     width: int = 64,
     blur_sigma_px: float = 1.0,
     depth_range_m: tuple[float, float] = (0.05, 20.0),
+    colour: bool = False,
+    highpass_sigma_px: float | None = 4.0,
 ) -> ViewAgreement:
     """Re-render an RGB-D frame from a hypothesised photo camera and correlate with the photo.
 
@@ -102,6 +107,14 @@ def view_agreement(
             when the photo camera resolves finer angles than the frame.
         blur_sigma_px: Gaussian blur of both images at that width, pixels.
         depth_range_m: Valid depths.
+        colour: Correlate the R, G and B channels separately and average the three
+            NCCs (each invariant to its channel's gain and offset); False (default)
+            correlates grey images, which measured more robust to sensor noise.
+        highpass_sigma_px: Subtract a Gaussian blur of this sigma (pixels at the
+            comparison width) first: a band-pass that ignores large-scale shading.
+            Without it, the bright-ceiling / wall / dark-floor layout every room
+            shares correlated unrelated views at up to 0.90; with it (4 px) at most
+            0.34. None keeps the low frequencies.
 
     Returns:
         The agreement; ``ncc`` 0 and ``coverage`` 0 when no frame pixel lands in the photo.
@@ -143,10 +156,10 @@ def view_agreement(
     tw = min(width, pw, math.floor(pw * k_src.fx / k_photo.fx))
     tw = max(tw, 8)
     th = max(1, round(ph * tw / pw))
-    target = _area_resize(_grey(photo_rgb), tw, th)
+    targets = [_area_resize(c, tw, th) for c in _channels(photo_rgb, colour)]
     k_dst = k_photo.scaled(tw, th)
 
-    grey_src = _grey(frame_rgb)
+    src = np.stack(_channels(frame_rgb, colour), axis=-1)
     z = depth
     ok = np.isfinite(z) & (z > lo) & (z < hi)
     ii, jj = np.nonzero(ok)
@@ -157,7 +170,7 @@ def view_agreement(
     dst_from_src = np.linalg.inv(dst_pose) @ src_pose
     p = cam @ dst_from_src[:3, :3].T + dst_from_src[:3, 3]
     front = p[:, 2] > 1e-3
-    p, vals = p[front], grey_src[ii[front], jj[front]]
+    p, vals = p[front], src[ii[front], jj[front]]
     u = k_dst.fx * p[:, 0] / p[:, 2] + k_dst.cx
     v = k_dst.fy * p[:, 1] / p[:, 2] + k_dst.cy
     ui, vi = np.floor(u).astype(np.intp), np.floor(v).astype(np.intp)
@@ -171,21 +184,28 @@ def view_agreement(
     lin, vals = lin[order], vals[order]
     first = np.ones(lin.size, bool)
     first[1:] = lin[1:] != lin[:-1]
-    img = np.zeros(tw * th)
     mask = np.zeros(tw * th)
-    img[lin[first]] = vals[first]
     mask[lin[first]] = 1.0
-    img, mask = img.reshape(th, tw), mask.reshape(th, tw)
+    mask = mask.reshape(th, tw)
     coverage = float(mask.mean())
-    # Normalised convolution: blur the masked image and the mask, divide.
-    wsum = _blur(mask, blur_sigma_px)
-    rendered = _blur(img * mask, blur_sigma_px) / np.maximum(wsum, 1e-9)
-    photo = _blur(target, blur_sigma_px)
     sel = mask > 0
     if sel.sum() < 16:
         return ViewAgreement(0.0, coverage)
-    a = rendered[sel] - rendered[sel].mean()
-    b = photo[sel] - photo[sel].mean()
-    denom = float(np.sqrt((a * a).sum() * (b * b).sum()))
-    ncc = float((a * b).sum() / denom) if denom > 1e-12 else 0.0
-    return ViewAgreement(ncc, coverage)
+    wsum = _blur(mask, blur_sigma_px)
+    scores = []
+    for c, target in enumerate(targets):
+        img = np.zeros(tw * th)
+        img[lin[first]] = vals[first, c]
+        img = img.reshape(th, tw)
+        # Normalised convolution: blur the masked image and the mask, divide.
+        rendered = _blur(img * mask, blur_sigma_px) / np.maximum(wsum, 1e-9)
+        photo = _blur(target, blur_sigma_px)
+        if highpass_sigma_px is not None:
+            wide = _blur(mask, highpass_sigma_px)
+            rendered = rendered - _blur(rendered * mask, highpass_sigma_px) / np.maximum(wide, 1e-9)
+            photo = photo - _blur(photo * mask, highpass_sigma_px) / np.maximum(wide, 1e-9)
+        a = rendered[sel] - rendered[sel].mean()
+        b = photo[sel] - photo[sel].mean()
+        denom = float(np.sqrt((a * a).sum() * (b * b).sum()))
+        scores.append(float((a * b).sum() / denom) if denom > 1e-12 else 0.0)
+    return ViewAgreement(float(np.mean(scores)), coverage)

@@ -4,14 +4,15 @@ Two confirmations before STOP (both beyond the paper, see docs/components/agent.
 
 * photometric (:func:`~anyimagenav.geometry.view_agreement`): the current RGB-D
   frame, re-rendered from the *estimated* goal camera (its pose, and the goal
-  photo's intrinsics), must match the goal photo (NCC of 64-pixel-wide blurred
-  grey images over the pixels the frame covers). It holds for any goal camera
-  and either action space, because the frame is re-rendered from where the
-  estimate says the photo was taken, not from where the robot happens to stop.
-  Measured on the development split's scenes: at the goal (2 cm / 0.5 deg or
-  20 cm / 15 deg off, agent or Instance goal cameras) the 5th percentile was
-  0.92-0.98; at 120 other places a median of 0.15 and a maximum of 0.90. It
-  costs no backend call and runs on every arrival;
+  photo's intrinsics), must match the goal photo (NCC of 64-pixel-wide
+  band-passed grey images over the pixels the frame covers). It holds for any
+  goal camera and either action space, because the frame is re-rendered from
+  where the estimate says the photo was taken, not from where the robot happens
+  to stop. Measured on the development split's scenes (2 cm / 0.5 deg or 20 cm /
+  15 deg off the goal, agent or Instance goal cameras, 349 views; 240 views from
+  other places): at the goal a 1st percentile of 0.86 clean and 0.65 with the
+  standard sensor noise, elsewhere at most 0.34 (0.37 with noise). It costs no
+  backend call and runs on every arrival;
 * geometric (one backend call, ``max_confirmations`` per episode): the short
   window, whose newest frame now looks along the estimated goal heading, is
   verified again and the goal localized from that prediction; it must register
