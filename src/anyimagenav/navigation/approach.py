@@ -55,14 +55,15 @@ class ApproachConfig:
     Small on purpose: an estimate a few decimetres off fails the check, and a better
     one of the same place must not be refused with it; a repeat of a tiled texture or
     a look-alike place lies a tile or more away."""
-    photometric_min_ncc: float = 0.5
+    photometric_min_ncc: float = 0.65
     """Before the geometric arrival check, the current RGB-D frame re-rendered from
     the estimated goal camera must match the goal photo with at least this NCC
     (:func:`~anyimagenav.geometry.view_agreement`; any goal camera, either action
     space); -1 disables it. Measured on the development split's scenes (band-passed
     grey, 349 views at the goal, 240 from other places): at the goal a 1st
     percentile of 0.86 clean and 0.65 with the standard sensor noise; elsewhere at
-    most 0.34 clean and 0.37 with noise."""
+    most 0.34 clean and 0.37 with noise. Wrong registrations are not random views:
+    one that matched a look-alike room corner scored 0.56, hence 0.65."""
     photometric_min_coverage: float = 0.25
     """The photometric check judges only when the re-rendered frame covers at least
     this fraction of the goal photo (a much wider goal camera, or depth out of range)."""
