@@ -5,7 +5,7 @@ the development split (15 episodes: ImageNav easy / medium / hard and Instance
 ImageNav, continuous actions, two worker processes) is shared by the tests below.
 The thresholds keep a margin below what the run measured when they were set
 (2026-12-18): 13 of 15 successes, median position error 0.007 m, median
-heading error 0.15 deg. A change that loses two episodes, or the centimetre
+heading error 0.15 deg. A change that loses three episodes, or the centimetre
 precision, fails here. The reported figures come from the test split, never from
 this subset.
 """
