@@ -107,8 +107,9 @@ def main() -> None:
             else "-"
         )
         delta = "-" if name == "full" else f"{e['success_mean'][0] - full_sr:+.3f}"
+        title = titles[name].replace("|", "")  # a pipe would split the markdown cell
         print(
-            f"| {titles[name]} (`{name}`) | {e['n']} | {_cell(e['success_mean'], 2)} "
+            f"| {title} (`{name}`) | {e['n']} | {_cell(e['success_mean'], 2)} "
             f"| {_cell(e['spl_mean'], 2)} | {_cell(e['eps_pos_m_mean'], 2)} "
             f"| {_cell(e['eps_head_deg_mean'], 1)} | {e['geometry_calls_mean'][0]:.1f} "
             f"| {delta} | {paper} |"
