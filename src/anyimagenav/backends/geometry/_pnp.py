@@ -453,8 +453,13 @@ def _ncc(
     goal: NDArray[np.float32],
     shape: tuple[int, int],
     blur_sigma: float,
+    highpass_sigma: float | None = None,
 ) -> tuple[float, float]:
-    """Zero-mean NCC over covered pixels after normalised-convolution smoothing."""
+    """Zero-mean NCC over covered pixels after normalised-convolution smoothing.
+
+    ``highpass_sigma``: subtract both images' masked Gaussian blur of this sigma
+    first (a band-pass that ignores the large-scale shading all rooms share).
+    """
     w = warped.reshape(shape)
     m = mask.reshape(shape).astype(np.float32)
     if blur_sigma > 0:
@@ -469,6 +474,15 @@ def _ncc(
     coverage = float(cover.mean())
     if cover.sum() < 16:
         return 0.0, coverage
+    if highpass_sigma is not None:
+        c = cover.astype(np.float32)
+        wide = np.maximum(cv2.GaussianBlur(c, (0, 0), highpass_sigma), 1e-6)
+        w = (
+            w
+            - cv2.GaussianBlur(np.where(cover, w, 0.0).astype(np.float32), (0, 0), highpass_sigma)
+            / wide
+        )
+        g = g - cv2.GaussianBlur((g * c).astype(np.float32), (0, 0), highpass_sigma) / wide
     a = w[cover] - w[cover].mean()
     b = g[cover] - g[cover].mean()
     denom = math.sqrt(float(a @ a) * float(b @ b))
@@ -485,6 +499,7 @@ def photometric_scores(
     target: CameraIntrinsics,
     *,
     blur_sigma: float = 1.0,
+    highpass_sigma: float | None = None,
 ) -> tuple[float, float, dict[int, float]]:
     """Warp keyframes into the goal view and correlate with the goal image.
 
@@ -495,6 +510,8 @@ def photometric_scores(
         goal_grey: (h, w) goal grey image in [0, 1] at ``target``'s size.
         target: Goal intrinsics at the check's (small) resolution.
         blur_sigma: Smoothing of both images before correlating, pixels.
+        highpass_sigma: Band-pass: subtract both images' masked blur of this
+            sigma (pixels) before correlating; None keeps the low frequencies.
 
     Returns:
         ``(ncc, coverage, per_keyframe_ncc)``: the z-buffered composite's
@@ -509,12 +526,12 @@ def photometric_scores(
         lin, z, val = _splat(src, cam_from_world, target)
         parts.append((lin, z, val))
         img, mask = _zbuffer(lin, z, val, size)
-        per[idx] = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma)[0]
+        per[idx] = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma, highpass_sigma)[0]
     if not parts:
         return 0.0, 0.0, per
     lin = np.concatenate([p[0] for p in parts])
     z = np.concatenate([p[1] for p in parts])
     val = np.concatenate([p[2] for p in parts])
     img, mask = _zbuffer(lin, z, val, size)
-    ncc, coverage = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma)
+    ncc, coverage = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma, highpass_sigma)
     return ncc, coverage, per

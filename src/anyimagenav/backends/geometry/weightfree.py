@@ -99,6 +99,21 @@ class WeightFreeGeometryConfig:
     goal, one keyframe per registration, 234 registrations): recall 0.55 at 0.03 and
     0.80 at 0.01 (with ``goal_resolution_ratio``), 2 of 40 registrations against
     unrelated views accepted (0 at 0.03); the arrival checks catch those."""
+    denoise: bool = True
+    """Estimate each image's sensor noise (Immerkaer's Laplacian estimator, grey
+    levels) and, when it exceeds ``noise_threshold_grey``, smooth it with a Gaussian
+    before SIFT so that about ``denoise_target_grey`` of noise is left: at a low
+    contrast threshold SIFT otherwise spends its keypoints on noise blobs. Clean
+    renders estimate 1.5-4 grey levels (texture), habitat-like Gaussian RGB noise
+    (0.1 of the range) about 17. Measured on the development split's scenes with
+    that noise (keyframes 0.3-2 m behind the goal): single-keyframe recall 0.29 ->
+    0.39, four-keyframe windows 0.77 -> 0.86; clean images are not touched."""
+    noise_threshold_grey: float = 6.0
+    """Estimated noise (grey levels, 0-255) above which an image is smoothed."""
+    denoise_target_grey: float = 4.5
+    """Noise level (grey levels) the smoothing aims at (a Gaussian of sigma s divides
+    white noise by about 2 sqrt(pi) s). Smoothing more loses the low-contrast wall
+    texture (target 3: no gain over none, 2: recall halved)."""
     max_image_side_px: int = 640
     """Larger images (a user's full-resolution photo) are downscaled to this longest
     side before SIFT; keypoints are mapped back to the input's pixels."""
@@ -142,6 +157,14 @@ class WeightFreeGeometryConfig:
     """Goal-image width (pixels) at which the photometric check runs."""
     photometric_source_width: int = 128
     """Keyframe width used as warp source (larger = fewer holes, slower)."""
+    photometric_highpass_px: float | None = 4.0
+    """Band-pass of the photometric check: subtract both images' masked Gaussian
+    blur of this sigma (pixels at ``photometric_width``) before correlating, so the
+    layout every room shares (bright ceiling, walls, dark floor) does not count as
+    agreement. Measured on the development split's scenes (all registrations scored,
+    none rejected by NCC): correct poses' 1st percentile 0.95 without, 0.83 with it
+    (0.72 with habitat-like RGB noise); of 24 wrong poses, 6 scored >= ``min_ncc``
+    without it, 1 with it. None correlates the lightly smoothed grey images."""
     photometric_keyframes: int = 4
     """The check warps at most this many keyframes, those with most inliers."""
     max_hypotheses: int = 3
@@ -177,6 +200,15 @@ class WeightFreeGeometryConfig:
     A sliding window matches the goal against the same keyframes again."""
 
     def __post_init__(self) -> None:
+        if not (self.noise_threshold_grey >= 0 and self.denoise_target_grey > 0):
+            raise ConfigError(
+                "noise_threshold_grey must be >= 0 and denoise_target_grey > 0, got "
+                f"{self.noise_threshold_grey}, {self.denoise_target_grey}"
+            )
+        if self.photometric_highpass_px is not None and not self.photometric_highpass_px > 0:
+            raise ConfigError(
+                f"photometric_highpass_px must be > 0 or None, got {self.photometric_highpass_px}"
+            )
         if self.max_keypoints < 8:
             raise ConfigError(f"max_keypoints must be >= 8, got {self.max_keypoints}")
         if self.max_image_side_px < 32:
@@ -228,6 +260,22 @@ class WeightFreeGeometryConfig:
             raise ConfigError(
                 f"ransac_method must be one of {RANSAC_METHODS}, got {self.ransac_method!r}"
             )
+
+
+_LAPLACE_DIFF = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+
+
+def estimate_noise_grey(cv2: Any, grey: NDArray[np.uint8]) -> float:
+    """Std of additive white noise in a grey image, grey levels (Immerkaer 1996).
+
+    The mean absolute response to the difference of two Laplacians, times
+    sqrt(pi / 2) / 6, over the interior pixels. Texture adds to it (clean
+    renders give 1.5-4), so compare it with a threshold well above that.
+    """
+    if grey.shape[0] < 3 or grey.shape[1] < 3:
+        return 0.0
+    r = cv2.filter2D(grey.astype(np.float32), -1, _LAPLACE_DIFF)[1:-1, 1:-1]
+    return float(math.sqrt(math.pi / 2.0) * np.abs(r).mean() / 6.0)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -443,6 +491,11 @@ class WeightFreeGeometry:
         self.cache_stats["feature_misses"] += 1
         cv2 = self._cv2
         grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+        if self.config.denoise:
+            sigma_n = estimate_noise_grey(cv2, grey)
+            if sigma_n > self.config.noise_threshold_grey:
+                blur = sigma_n / (2.0 * math.sqrt(math.pi) * self.config.denoise_target_grey)
+                grey = cv2.GaussianBlur(grey, (0, 0), blur)
         side = max(grey.shape)
         scale = min(1.0, max_scale, self.config.max_image_side_px / side)
         if scale < 1.0:
@@ -682,7 +735,12 @@ class WeightFreeGeometry:
                     if k not in sources:
                         sources[k] = self._warp_source(views[k])
                 ncc, coverage, per = photometric_scores(
-                    cv2, {k: sources[k] for k in chosen}, cand.cam_from_world, goal_grey, target
+                    cv2,
+                    {k: sources[k] for k in chosen},
+                    cand.cam_from_world,
+                    goal_grey,
+                    target,
+                    highpass_sigma=cfg.photometric_highpass_px,
                 )
                 scored.append((ncc, coverage, per, cand))
             best_i = max(range(len(scored)), key=lambda i: scored[i][0])
@@ -763,7 +821,9 @@ class WeightFreeGeometry:
                 confidence=cfg.ransac_confidence,
                 method=cfg.ransac_method,
                 seed=cfg.ransac_seed,
-                min_inliers=cfg.min_inliers,
+                # A competitor with fewer than ``floor`` inliers is dropped below, so
+                # RANSAC needs only the iterations that find one with ``floor``.
+                min_inliers=math.ceil(floor),
             )
             if sub is None or sub.n_inliers < floor:
                 break
