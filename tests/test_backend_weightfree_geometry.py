@@ -14,6 +14,7 @@ from anyimagenav.backends.geometry import _pnp
 from anyimagenav.backends.geometry.weightfree import (
     WeightFreeGeometry,
     WeightFreeGeometryConfig,
+    estimate_noise_grey,
 )
 from anyimagenav.errors import BackendError, ConfigError, ShapeError
 from anyimagenav.geometry import look_at, make_pose, rot_x, rot_z
@@ -383,6 +384,9 @@ def test_bad_input(room: SyntheticRoom, backend: WeightFreeGeometry) -> None:
         {"max_image_side_px": 16},
         {"max_hypotheses": 0},
         {"hypothesis_min_share": 0.0},
+        {"denoise_target_grey": 0.0},
+        {"noise_threshold_grey": -1.0},
+        {"photometric_highpass_px": 0.0},
     ],
 )
 def test_config_validation(options: dict[str, object]) -> None:
@@ -662,3 +666,48 @@ def test_classic_ransac_stops_without_consensus_and_caps_iterations() -> None:
     full = _pnp.solve_pnp_ransac(cv2, obj, img, k, reproj_px=2.0, iterations=1000, confidence=0.999)
     assert capped is not None and full is not None and capped.n_inliers == 20
     np.testing.assert_array_equal(capped.cam_from_world, full.cam_from_world)
+
+
+def test_noise_estimate_measures_additive_white_noise() -> None:
+    import cv2
+
+    flat = np.full((128, 128), 120, np.uint8)
+    assert estimate_noise_grey(cv2, flat) == 0.0
+    rng = np.random.default_rng(3)
+    for sigma in (5.0, 20.0):
+        noisy = np.clip(120 + rng.normal(0, sigma, flat.shape), 0, 255).astype(np.uint8)
+        assert estimate_noise_grey(cv2, noisy) == pytest.approx(sigma, rel=0.05)
+    assert estimate_noise_grey(cv2, np.zeros((2, 9), np.uint8)) == 0.0
+
+
+def test_noisy_images_are_smoothed_before_sift_and_clean_ones_are_not() -> None:
+    rgb = procedural_texture(256, 256, np.random.default_rng(5))
+    if rgb.ndim == 2:
+        rgb = np.repeat(rgb[..., None], 3, axis=2)
+    on, off = WeightFreeGeometry(), WeightFreeGeometry(denoise=False)
+    clean_on, clean_off = on._features(rgb), off._features(rgb)
+    np.testing.assert_array_equal(clean_on.uv, clean_off.uv)  # clean: untouched
+    noise = np.random.default_rng(0).normal(0, 25.0, rgb.shape)
+    noisy = np.clip(rgb + noise, 0, 255).astype(np.uint8)
+    # Unsmoothed, SIFT fills its keypoint budget with noise blobs.
+    assert off._features(noisy).uv.shape[0] == off.config.max_keypoints
+    assert on._features(noisy).uv.shape[0] < 0.8 * off.config.max_keypoints
+
+
+def test_band_passed_photometric_check_ignores_a_shared_room_layout() -> None:
+    """Two unrelated textures on the same bright-top / dark-bottom shading correlate
+    without the band-pass and not with it; the same texture correlates with both."""
+    import cv2
+
+    h = w = 64  # the check's default width
+    shade = np.linspace(0.9, 0.1, h, dtype=np.float32)[:, None] * np.ones((1, w), np.float32)
+    rng = np.random.default_rng(1)
+    tex_a = cv2.GaussianBlur(rng.random((h, w)).astype(np.float32), (0, 0), 1.0)
+    tex_b = cv2.GaussianBlur(rng.random((h, w)).astype(np.float32), (0, 0), 1.0)
+    goal, same, other = shade + tex_a, (shade + tex_a).ravel(), (shade + tex_b).ravel()
+    mask = np.ones(h * w, bool)
+    plain = _pnp._ncc(cv2, other, mask, goal, (h, w), 1.0)[0]
+    banded = _pnp._ncc(cv2, other, mask, goal, (h, w), 1.0, 4.0)[0]
+    assert plain > 0.9  # measured 0.93
+    assert abs(banded) < 0.1  # measured 0.01
+    assert _pnp._ncc(cv2, same, mask, goal, (h, w), 1.0, 4.0)[0] == pytest.approx(1.0, abs=1e-5)
