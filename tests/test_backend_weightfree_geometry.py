@@ -121,7 +121,7 @@ def test_scores_follow_the_documented_layout(
     assert np.all((feat >= 0) & (feat <= 1))
     assert feat[-1] == pytest.approx(min(1.0, x["photometric_ncc"]))  # type: ignore[type-var]
     assert x["goal_index"] == 4 and x["failure"] is None
-    assert x["pnp_method"] in ("SOLVEPNP_SQPNP", "SOLVEPNP_EPNP", "SOLVEPNP_ITERATIVE")
+    assert x["pnp_method"] == "USAC"
     assert x["hfov_deg"] == pytest.approx(90.0) and x["hfov_estimated"] is False
     assert float(x["reproj_error_px"]) < 1.5  # type: ignore[arg-type]
     assert set(x["timing_ms"]) >= {"features", "matching", "pnp", "photometric", "total"}  # type: ignore[arg-type]
@@ -262,7 +262,7 @@ def test_deterministic_with_and_without_cache(room: SyntheticRoom) -> None:
         np.testing.assert_array_equal(a.feature_scores, other.feature_scores)  # type: ignore[arg-type]
 
 
-def test_usac_is_seeded_and_classic_ransac_is_the_default(room: SyntheticRoom) -> None:
+def test_usac_is_seeded_and_the_default_and_classic_ransac_works(room: SyntheticRoom) -> None:
     case = make_geometry_case(2, n_keyframes=4, image_size=SIZE, room=room)
     truth = case.world_from_cam[-1]
     runs = {
@@ -277,7 +277,8 @@ def test_usac_is_seeded_and_classic_ransac_is_the_default(room: SyntheticRoom) -
         assert pred.pose_valid[-1] and pred.extras["pnp_method"] == "USAC"  # type: ignore[index]
         pos, rot = pose_error(pred.world_from_cam[-1], truth)
         assert pos < 0.05 and rot < 1.0
-    classic = WeightFreeGeometry().infer(list(case.views))
+    assert WeightFreeGeometryConfig().ransac_method == "usac"
+    classic = WeightFreeGeometry(ransac_method="classic").infer(list(case.views))
     assert classic.extras["pnp_method"] in ("SOLVEPNP_SQPNP", "SOLVEPNP_EPNP", "SOLVEPNP_ITERATIVE")
     pos, rot = pose_error(classic.world_from_cam[-1], truth)
     assert pos < 0.05 and rot < 1.0
@@ -682,16 +683,15 @@ def test_noise_estimate_measures_additive_white_noise() -> None:
 
 def test_noisy_images_are_smoothed_before_sift_and_clean_ones_are_not() -> None:
     rgb = procedural_texture(256, 256, np.random.default_rng(5))
-    if rgb.ndim == 2:
-        rgb = np.repeat(rgb[..., None], 3, axis=2)
     on, off = WeightFreeGeometry(), WeightFreeGeometry(denoise=False)
     clean_on, clean_off = on._features(rgb), off._features(rgb)
+    assert clean_on.blur_px == 0.0
     np.testing.assert_array_equal(clean_on.uv, clean_off.uv)  # clean: untouched
-    noise = np.random.default_rng(0).normal(0, 25.0, rgb.shape)
+    noise = np.random.default_rng(0).normal(0, 25.5, rgb.shape)
     noisy = np.clip(rgb + noise, 0, 255).astype(np.uint8)
-    # Unsmoothed, SIFT fills its keypoint budget with noise blobs.
-    assert off._features(noisy).uv.shape[0] == off.config.max_keypoints
-    assert on._features(noisy).uv.shape[0] < 0.8 * off.config.max_keypoints
+    # ~24 grey levels estimated (clipping) -> sigma = 24 / (2 sqrt(pi) 4.5) ~ 1.0 px
+    assert on._features(noisy).blur_px == pytest.approx(1.0, abs=0.15)
+    assert off._features(noisy).blur_px == 0.0
 
 
 def test_band_passed_photometric_check_ignores_a_shared_room_layout() -> None:
@@ -711,3 +711,39 @@ def test_band_passed_photometric_check_ignores_a_shared_room_layout() -> None:
     assert plain > 0.9  # measured 0.93
     assert abs(banded) < 0.1  # measured 0.01
     assert _pnp._ncc(cv2, same, mask, goal, (h, w), 1.0, 4.0)[0] == pytest.approx(1.0, abs=1e-5)
+
+
+def test_goal_is_smoothed_like_noisy_keyframes(room: SyntheticRoom) -> None:
+    """Keyframes with habitat-like RGB noise are smoothed before SIFT; the clean goal
+    is then smoothed with the keyframes' Gaussian, so both are described alike."""
+    import dataclasses
+
+    case = _cases(room, 1)[0]
+    rng = np.random.default_rng(7)
+    views = []
+    for v in case.views:
+        if v.world_from_cam is not None:
+            noisy = np.clip(v.rgb + rng.normal(0, 25.5, v.rgb.shape), 0, 255).astype(np.uint8)
+            v = dataclasses.replace(v, rgb=noisy)
+        views.append(v)
+    backend = WeightFreeGeometry()
+    seen: list[tuple[float | None, float]] = []
+    inner = backend._features
+
+    def spy(rgb: np.ndarray, max_scale: float = 1.0, blur_px: float | None = None):  # type: ignore[no-untyped-def]
+        feats = inner(rgb, max_scale, blur_px)
+        seen.append((blur_px, feats.blur_px))
+        return feats
+
+    backend._features = spy  # type: ignore[method-assign]
+    backend.infer(views)
+    kf_blurs = [applied for asked, applied in seen[:-1]]
+    assert all(b > 0.5 for b in kf_blurs)  # noise ~25 grey levels: smoothed
+    goal_asked, goal_applied = seen[-1]
+    assert goal_asked == pytest.approx(float(np.median(kf_blurs)), abs=0.01)
+    assert goal_applied == goal_asked
+    pred = backend.infer(views)
+    assert pred.pose_valid[-1]
+    assert pose_error(pred.world_from_cam[-1], case.world_from_cam[-1])[0] <= 0.03
+    off = WeightFreeGeometry(match_goal_blur=False)
+    assert off._features(case.views[-1].rgb).blur_px == 0.0  # the clean goal alone: untouched

@@ -102,12 +102,16 @@ class WeightFreeGeometryConfig:
     denoise: bool = True
     """Estimate each image's sensor noise (Immerkaer's Laplacian estimator, grey
     levels) and, when it exceeds ``noise_threshold_grey``, smooth it with a Gaussian
-    before SIFT so that about ``denoise_target_grey`` of noise is left: at a low
-    contrast threshold SIFT otherwise spends its keypoints on noise blobs. Clean
+    before SIFT so that about ``denoise_target_grey`` of noise is left. Clean
     renders estimate 1.5-4 grey levels (texture), habitat-like Gaussian RGB noise
     (0.1 of the range) about 17. Measured on the development split's scenes with
-    that noise (keyframes 0.3-2 m behind the goal): single-keyframe recall 0.29 ->
-    0.39, four-keyframe windows 0.77 -> 0.86; clean images are not touched."""
+    that noise (keyframes 0.3-2 m behind a clean goal photo, 342 single-keyframe and
+    57 four-keyframe registrations): recall 0.29 / 0.77 without, 0.39 / 0.86 with
+    it, 0.52 / 0.86 with ``match_goal_blur`` as well; clean images are not touched."""
+    match_goal_blur: bool = True
+    """When the keyframes were smoothed for noise (their median smoothing > 0), smooth
+    the goal with the same Gaussian (after its resolution matching) instead of by its
+    own noise estimate."""
     noise_threshold_grey: float = 6.0
     """Estimated noise (grey levels, 0-255) above which an image is smoothed."""
     denoise_target_grey: float = 4.5
@@ -137,13 +141,17 @@ class WeightFreeGeometryConfig:
     a few dozen)."""
     ransac_confidence: float = 0.999
     """RANSAC confidence."""
-    ransac_method: Literal["classic", "usac"] = "classic"
-    """``"classic"``: OpenCV's RANSAC with SQPnP, EPnP and the iterative solver as
-    fallbacks (fixed internal seed). ``"usac"``: OpenCV's USAC LO-RANSAC (P3P
-    samples, MSAC score, local optimisation, seeded by ``ransac_seed``), then SQPnP
-    on its inliers: about 10x faster per RANSAC, but it accepts more borderline
-    poses; in ``benchmarks/bench_agent.py`` (continuous, always verifying, 20
-    episodes) it succeeded in 16 episodes where ``"classic"`` succeeded in 18."""
+    ransac_method: Literal["classic", "usac"] = "usac"
+    """``"usac"``: OpenCV's USAC LO-RANSAC (P3P samples, MSAC score, local
+    optimisation, seeded by ``ransac_seed``), then SQPnP on its inliers.
+    ``"classic"``: OpenCV's RANSAC with SQPnP, EPnP and the iterative solver as
+    fallbacks (fixed internal seed); its 5-point samples need more iterations than
+    the 1,000 cap at the inlier ratios of low-contrast walls, so it misses poses
+    USAC finds. Measured on the development split (60 episodes, continuous, with
+    the band-passed photometric check): SR 0.93 with classic, 0.98 with USAC; about
+    10x less time per RANSAC. USAC's maximal consensus also gives chance matches
+    more inliers (against unrelated views, 10 wrong poses reached ``min_ncc`` with
+    the plain photometric check, 2 with the band-passed one)."""
     ransac_seed: int = 0
     """Seed of the USAC generator (the same seed and input give the same pose)."""
     depth_edge_ratio: float = 0.05
@@ -288,6 +296,8 @@ class _Features:
     """Size of the image SIFT ran on relative to the input (<= 1)."""
     key: bytes = b""
     """Content digest of the image (empty when the feature cache is off)."""
+    blur_px: float = 0.0
+    """Gaussian smoothing applied before SIFT, in pixels of the image SIFT ran on."""
 
 
 _Matches = tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float32]]
@@ -476,12 +486,16 @@ class WeightFreeGeometry:
         pick = np.unique(np.round(np.linspace(0, len(keyframes) - 1, cap)).astype(int))
         return [keyframes[i] for i in pick]
 
-    def _features(self, rgb: NDArray[np.uint8], max_scale: float = 1.0) -> _Features:
+    def _features(
+        self, rgb: NDArray[np.uint8], max_scale: float = 1.0, blur_px: float | None = None
+    ) -> _Features:
+        """SIFT of ``rgb``; ``blur_px`` (pixels after downscaling) replaces the
+        noise-adaptive smoothing (a clean goal matched against smoothed keyframes)."""
         cache_on = self.config.feature_cache_size > 0
         key = b""
         if cache_on:
             digest = hashlib.blake2b(np.ascontiguousarray(rgb).data, digest_size=16)
-            digest.update(repr((rgb.shape, round(max_scale, 4))).encode())
+            digest.update(repr((rgb.shape, round(max_scale, 4), blur_px)).encode())
             key = digest.digest()
             hit = self._cache.get(key)
             if hit is not None:
@@ -491,7 +505,8 @@ class WeightFreeGeometry:
         self.cache_stats["feature_misses"] += 1
         cv2 = self._cv2
         grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
-        if self.config.denoise:
+        blur = 0.0
+        if self.config.denoise and blur_px is None:
             sigma_n = estimate_noise_grey(cv2, grey)
             if sigma_n > self.config.noise_threshold_grey:
                 blur = sigma_n / (2.0 * math.sqrt(math.pi) * self.config.denoise_target_grey)
@@ -504,16 +519,20 @@ class WeightFreeGeometry:
             scale_xy = np.array([size[0] / rgb.shape[1], size[1] / rgb.shape[0]])
         else:
             scale_xy = np.ones(2)
+        blur *= scale
+        if blur_px is not None and blur_px > 0:
+            grey = cv2.GaussianBlur(grey, (0, 0), blur_px)
+            blur = blur_px
         kps, desc = self._sift.detectAndCompute(grey, None)
         if desc is None or len(kps) == 0:
-            feats = _Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32), scale, key)
+            feats = _Features(np.zeros((0, 2)), np.zeros((0, 128), np.float32), scale, key, blur)
         else:
             # OpenCV puts pixel centres at integers; the library at +0.5.
             # Continuous coordinates scale linearly under pixel-centre-aligned resizing.
             uv = (np.array([kp.pt for kp in kps], np.float64) + 0.5) / scale_xy
             d = desc.astype(np.float32)
             d /= np.maximum(d.sum(axis=1, keepdims=True), 1e-6)  # RootSIFT: L1, then sqrt
-            feats = _Features(uv, np.sqrt(d), scale, key)
+            feats = _Features(uv, np.sqrt(d), scale, key, blur)
         if cache_on:
             self._cache[key] = feats
             while len(self._cache) > self.config.feature_cache_size:
@@ -631,8 +650,14 @@ class WeightFreeGeometry:
         height, width = goal.rgb.shape[:2]
         timing: dict[str, float] = {}
         t0 = time.perf_counter()
-        gf = self._features(goal.rgb, self._goal_scale(views, goal, keyframes))
         kf_feats = {k: self._features(views[k].rgb) for k in keyframes}
+        goal_blur = None
+        if cfg.match_goal_blur and kf_feats:
+            # Keyframes smoothed for sensor noise: smooth a sharper goal alike, so the
+            # two are described at the same effective resolution.
+            kf_blur = float(np.median([f.blur_px for f in kf_feats.values()]))
+            goal_blur = round(kf_blur, 2) if kf_blur > 0 else None
+        gf = self._features(goal.rgb, self._goal_scale(views, goal, keyframes), goal_blur)
         timing["features"] = 1e3 * (time.perf_counter() - t0)
 
         t0 = time.perf_counter()
