@@ -44,6 +44,11 @@ __all__ = [
 ]
 
 _LOG = logging.getLogger(__name__)
+
+COOLDOWN_CHEAP_STEPS = 1
+"""``verify_cooldown_steps`` decided for a backend with cheap calls (verify every second step)."""
+COOLDOWN_GATED_STEPS = 2
+"""``verify_cooldown_steps`` decided for any other backend (and while undecided)."""
 T = TypeVar("T")
 E = TypeVar("E")
 
@@ -113,15 +118,17 @@ class CascadeConfig:
         return replace(
             self,
             gate_always_open=cheap if self.gate_always_open is None else self.gate_always_open,
-            verify_cooldown_steps=(1 if cheap else 2)
+            verify_cooldown_steps=(COOLDOWN_CHEAP_STEPS if cheap else COOLDOWN_GATED_STEPS)
             if self.verify_cooldown_steps is None
             else self.verify_cooldown_steps,
         )
 
     @property
     def cooldown_steps(self) -> int:
-        """``verify_cooldown_steps`` (2 while undecided)."""
-        return 2 if self.verify_cooldown_steps is None else self.verify_cooldown_steps
+        """``verify_cooldown_steps`` (``COOLDOWN_GATED_STEPS`` while undecided)."""
+        if self.verify_cooldown_steps is None:
+            return COOLDOWN_GATED_STEPS
+        return self.verify_cooldown_steps
 
 
 class GeometryGuard:
