@@ -91,3 +91,54 @@ def test_bad_input_names_the_argument() -> None:
         view_agreement(IMG, PLANE, K, np.eye(4), IMG[:, :, 0], K, np.eye(4))
     with pytest.raises(ConfigError, match="width"):
         view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, np.eye(4), width=4)
+
+
+# A camera 1 m above the floor looking along world +x (x right, y down, z forward).
+_LEVEL = np.eye(4)
+_LEVEL[:3, :3] = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+_LEVEL[2, 3] = 1.0
+
+
+def test_local_search_recovers_an_estimate_one_step_off() -> None:
+    from anyimagenav.geometry import best_view_agreement
+
+    off = _LEVEL.copy()
+    off[:3, 3] += 0.1 * _LEVEL[:3, 0]  # 0.1 m to the camera's right: 3.2 px at 2 m
+    plain = view_agreement(IMG, PLANE, K, _LEVEL, IMG, K, off)
+    found = best_view_agreement(IMG, PLANE, K, _LEVEL, IMG, K, off, search_m=0.1, search_deg=3.0)
+    assert plain.ncc < 0.8
+    assert found.agreement.ncc == pytest.approx(1.0, abs=1e-9)
+    np.testing.assert_allclose(found.photo_world_from_cam, _LEVEL, atol=1e-12)
+    assert found.evaluated == 27
+    # Already good enough: only the hypothesis itself is rendered.
+    quick = best_view_agreement(IMG, PLANE, K, _LEVEL, IMG, K, _LEVEL, good_ncc=0.9)
+    assert quick.evaluated == 1 and quick.agreement.ncc == pytest.approx(1.0, abs=1e-9)
+    # No search: the plain agreement.
+    none = best_view_agreement(IMG, PLANE, K, _LEVEL, IMG, K, off, search_m=0.0, search_deg=0.0)
+    assert none.evaluated == 1 and none.agreement.ncc == pytest.approx(plain.ncc)
+
+
+def test_local_search_does_not_rescue_a_wrong_place() -> None:
+    from anyimagenav.geometry import best_view_agreement
+
+    far = _LEVEL.copy()
+    far[:3, 3] += 0.5 * _LEVEL[:3, 0]  # 16 px at 2 m: another part of the texture
+    found = best_view_agreement(IMG, PLANE, K, _LEVEL, IMG, K, far, min_coverage=0.25)
+    assert found.agreement.ncc < 0.5
+    with pytest.raises(ConfigError, match="search_m"):
+        best_view_agreement(IMG, PLANE, K, _LEVEL, IMG, K, far, search_m=-0.1)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(-0.2, 0.2))
+def test_local_search_is_never_worse_than_the_hypothesis(dx: float, dy: float, dyaw: float) -> None:
+    from anyimagenav.geometry import best_view_agreement
+
+    hyp = _LEVEL.copy()
+    c, s = np.cos(dyaw), np.sin(dyaw)
+    hyp[:3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ _LEVEL[:3, :3]
+    hyp[:2, 3] += [dx, dy]
+    plain = view_agreement(IMG, PLANE, K, _LEVEL, IMG, K, hyp)
+    found = best_view_agreement(IMG, PLANE, K, _LEVEL, IMG, K, hyp)
+    assert found.agreement.ncc >= plain.ncc - 1e-12
+    assert 1 <= found.evaluated <= 27

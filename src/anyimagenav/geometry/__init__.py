@@ -44,16 +44,23 @@ from anyimagenav.geometry.transforms import (
     wrap_angle,
     yaw_of,
 )
-from anyimagenav.geometry.view_agreement import ViewAgreement, view_agreement
+from anyimagenav.geometry.view_agreement import (
+    LocalAgreement,
+    ViewAgreement,
+    best_view_agreement,
+    view_agreement,
+)
 
 __all__ = [
     "OPENCV_FROM_OPENGL",
     "OURS_FROM_HABITAT",
+    "LocalAgreement",
     "Sim3",
     "Sim3Aligner",
     "Sim3AlignerConfig",
     "Sim3Alignment",
     "ViewAgreement",
+    "best_view_agreement",
     "camera_yaw_pitch",
     "compose",
     "habitat_pose_to_ours",

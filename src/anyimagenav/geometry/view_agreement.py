@@ -27,7 +27,7 @@ from anyimagenav._validate import as_pose
 from anyimagenav.errors import ConfigError, ShapeError
 from anyimagenav.types import CameraIntrinsics
 
-__all__ = ["ViewAgreement", "view_agreement"]
+__all__ = ["LocalAgreement", "ViewAgreement", "best_view_agreement", "view_agreement"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,3 +209,111 @@ def view_agreement(
         denom = float(np.sqrt((a * a).sum() * (b * b).sum()))
         scores.append(float((a * b).sum() / denom) if denom > 1e-12 else 0.0)
     return ViewAgreement(float(np.mean(scores)), coverage)
+
+
+@dataclass(frozen=True, slots=True)
+class LocalAgreement:
+    """The best :class:`ViewAgreement` over small perturbations of a hypothesis."""
+
+    agreement: ViewAgreement
+    """The best-scoring perturbation's agreement (highest NCC among those covering
+    at least ``min_coverage``; the unperturbed one when none does)."""
+    photo_world_from_cam: NDArray[np.float64]
+    """(4, 4) the hypothesis that scored it."""
+    evaluated: int
+    """How many hypotheses were rendered."""
+
+
+def best_view_agreement(
+    frame_rgb: NDArray[np.uint8],
+    frame_depth_m: NDArray[np.floating],
+    frame_intrinsics: CameraIntrinsics,
+    frame_world_from_cam: NDArray[np.float64],
+    photo_rgb: NDArray[np.uint8],
+    photo_intrinsics: CameraIntrinsics,
+    photo_world_from_cam: NDArray[np.float64],
+    *,
+    search_m: float = 0.1,
+    search_deg: float = 3.0,
+    min_coverage: float = 0.0,
+    good_ncc: float | None = None,
+    **options: object,
+) -> LocalAgreement:
+    """:func:`view_agreement` at the hypothesis and, unless it already reaches
+    ``good_ncc``, at its 26 neighbours: offsets of ``-search_m, 0, +search_m``
+    along the camera's horizontal right and forward directions, and yaw turns of
+    ``-search_deg, 0, +search_deg`` about the world's vertical through the camera.
+
+    A pose estimate a few centimetres or a degree off re-renders a view that is
+    shifted against the photo, and a band-passed NCC falls quickly with such a
+    shift; a hypothesis metres off stays unrelated whichever neighbour is tried.
+    The search makes the agreement a test of "the right place" rather than of
+    the estimate's last centimetre.
+
+    Args:
+        frame_rgb, frame_depth_m, frame_intrinsics, frame_world_from_cam,
+        photo_rgb, photo_intrinsics, photo_world_from_cam: As :func:`view_agreement`.
+        search_m: Offset step, metres (>= 0; 0 with ``search_deg`` 0: no search).
+        search_deg: Yaw step, degrees (>= 0).
+        min_coverage: Perturbations covering less of the photo do not count.
+        good_ncc: Stop at the first hypothesis (the unperturbed one first) reaching it.
+        **options: Passed to :func:`view_agreement` (``width``, ``highpass_sigma_px``, ...).
+
+    Returns:
+        The best agreement, its hypothesis and the number evaluated.
+
+    Raises:
+        ConfigError: Negative ``search_m`` or ``search_deg``; as :func:`view_agreement`.
+    """
+    if not (search_m >= 0 and search_deg >= 0):
+        raise ConfigError(
+            f"best_view_agreement: search_m and search_deg must be >= 0, got {search_m}, {search_deg}"
+        )
+    base = as_pose("photo_world_from_cam", photo_world_from_cam)
+    right = base[:3, 0].copy()
+    fwd = base[:3, 2].copy()
+    right[2] = fwd[2] = 0.0
+    for v in (right, fwd):
+        n = float(np.linalg.norm(v))
+        if n > 1e-9:
+            v /= n
+    steps = [0.0, -1.0, 1.0]
+    hypotheses = [base]
+    if search_m > 0 or search_deg > 0:
+        for a in steps:
+            for b in steps:
+                for c in steps:
+                    if a == b == c == 0.0:
+                        continue
+                    yaw = math.radians(c * search_deg)
+                    cz, sz = math.cos(yaw), math.sin(yaw)
+                    turn = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]])
+                    pose = base.copy()
+                    pose[:3, :3] = turn @ base[:3, :3]
+                    pose[:3, 3] = base[:3, 3] + search_m * (a * right + b * fwd)
+                    hypotheses.append(pose)
+    best: tuple[ViewAgreement, NDArray[np.float64]] | None = None
+    first: ViewAgreement | None = None
+    n = 0
+    for pose in hypotheses:
+        agreement = view_agreement(
+            frame_rgb,
+            frame_depth_m,
+            frame_intrinsics,
+            frame_world_from_cam,
+            photo_rgb,
+            photo_intrinsics,
+            pose,
+            **options,  # type: ignore[arg-type]
+        )
+        n += 1
+        if first is None:
+            first = agreement
+        if agreement.coverage >= min_coverage and (best is None or agreement.ncc > best[0].ncc):
+            best = (agreement, pose)
+            if good_ncc is not None and agreement.ncc >= good_ncc:
+                break
+    if best is None:
+        assert first is not None
+        return LocalAgreement(first, base, n)
+    return LocalAgreement(best[0], best[1], n)

@@ -64,6 +64,14 @@ class ApproachConfig:
     percentile of 0.86 clean and 0.65 with the standard sensor noise; elsewhere at
     most 0.34 clean and 0.37 with noise. Wrong registrations are not random views:
     one that matched a look-alike room corner scored 0.56, hence 0.65."""
+    photometric_search_m: float = 0.1
+    """When the estimated goal camera does not reach ``photometric_min_ncc``, the
+    check also tries it moved by this much right / left / forward / back (with
+    ``photometric_search_deg``; 26 neighbours) and keeps the best: an estimate a few
+    centimetres off (sensor noise, drifting odometry) re-renders a shifted view, a
+    wrong place stays unrelated. 0 with ``photometric_search_deg`` 0: no search."""
+    photometric_search_deg: float = 3.0
+    """Yaw step of that search, degrees."""
     photometric_min_coverage: float = 0.25
     """The photometric check judges only when the re-rendered frame covers at least
     this fraction of the goal photo (a much wider goal camera, or depth out of range)."""
@@ -89,6 +97,10 @@ class ApproachConfig:
         check_positive("ApproachConfig", "refuse_radius_m", self.refuse_radius_m, zero_ok=True)
         if not -1.0 <= self.photometric_min_ncc <= 1.0:
             raise ConfigError("ApproachConfig.photometric_min_ncc must be in [-1, 1]")
+        if not (self.photometric_search_m >= 0 and self.photometric_search_deg >= 0):
+            raise ConfigError(
+                "ApproachConfig.photometric_search_m and photometric_search_deg must be >= 0"
+            )
         if not 0.0 <= self.photometric_min_coverage <= 1.0:
             raise ConfigError("ApproachConfig.photometric_min_coverage must be in [0, 1]")
         if self.max_confirmations < 0:

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.backends.base import GeometryView
-from anyimagenav.geometry.view_agreement import view_agreement
+from anyimagenav.geometry.view_agreement import best_view_agreement
 from anyimagenav.localization.keyframes import KeyframeMemory
 from anyimagenav.localization.localizer import LastMeterLocalizer
 from anyimagenav.localization.verifier import GeometryVerifier, VerificationResult
@@ -194,7 +194,7 @@ class ArrivalCheck:
             and goal_world_from_cam is not None
             and goal.intrinsics is not None
         ):
-            agreement = view_agreement(
+            agreement = best_view_agreement(
                 current.rgb,
                 current.depth_m,
                 current.intrinsics,
@@ -202,7 +202,11 @@ class ArrivalCheck:
                 goal.rgb,
                 goal.intrinsics,
                 goal_world_from_cam,
-            )
+                search_m=ap.photometric_search_m,
+                search_deg=ap.photometric_search_deg,
+                min_coverage=ap.photometric_min_coverage,
+                good_ncc=ap.photometric_min_ncc,
+            ).agreement
             coverage = agreement.coverage
             if coverage >= ap.photometric_min_coverage:
                 ncc = agreement.ncc
