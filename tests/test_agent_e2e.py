@@ -58,6 +58,6 @@ def test_run_is_complete_and_bounded(e2e: dict[str, Any]) -> None:
 def test_success_and_last_meter_precision_with_a_margin(e2e: dict[str, Any]) -> None:
     s = e2e["summary"]["all"]
     successes = round(s["success_mean"][0] * s["n"])
-    assert successes >= 11, s  # measured 13 of 15
-    assert s["eps_pos_m_median"][0] <= 0.05, s  # measured 0.007 m
-    assert s["eps_head_deg_median"][0] <= 1.0, s  # measured 0.15 deg
+    assert successes >= 13, s  # measured 15 of 15 (13 before USAC and the band-pass)
+    assert s["eps_pos_m_median"][0] <= 0.05, s  # measured 0.008 m
+    assert s["eps_head_deg_median"][0] <= 1.0, s  # measured 0.13 deg
