@@ -47,6 +47,10 @@ PAPER_SR = {
 """The paper's SR per row (Table 3, HM3D val, Instance ImageNav)."""
 
 
+BENCH_NEEDS_ARGS = "--split {dev,test} and --out DIR"
+"""What ``anyimagenav bench`` (all benchmarks) says instead of running this script."""
+
+
 def _run(preset: str, args: argparse.Namespace) -> dict[str, Any]:
     cmd = [
         sys.executable,

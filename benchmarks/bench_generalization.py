@@ -44,6 +44,10 @@ RESAMPLES = 2000
 """Bootstrap resamples per statistic."""
 
 
+BENCH_NEEDS_ARGS = "--split {dev,test} and --mode {continuous,discrete}"
+"""What ``anyimagenav bench`` (all benchmarks) says instead of running this script."""
+
+
 def _fmt(ci: list[float], digits: int) -> str:
     est, lo, hi = ci
     if not math.isfinite(est):

@@ -235,6 +235,33 @@ def test_bench_runs_scripts_and_prints_final_lines(
     _one_error_line(capsys, "unknown benchmark")
 
 
+def test_bench_all_names_the_scripts_that_need_arguments(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "bench_a.py").write_text("print('{\"a_ms\": 1.5}')\n")
+    (tmp_path / "bench_split.py").write_text(
+        'import sys\nBENCH_NEEDS_ARGS = "--split"\n'
+        'print(\'{"args": "%s"}\' % " ".join(sys.argv[1:]))\n'
+        "sys.exit(0 if sys.argv[1:] else 2)\n"
+    )
+    assert main(["bench", "--dir", str(tmp_path)]) == 0  # all: the one needing args is named
+    out = capsys.readouterr().out
+    assert "== split: skipped, needs --split" in out and '{"a_ms": 1.5}' in out
+    assert main(["bench", "split", "--dir", str(tmp_path), "--bench-args", "--split", "dev"]) == 0
+    assert '{"args": "--split dev"}' in capsys.readouterr().out
+    assert main(["bench", "split", "--dir", str(tmp_path)]) == 1  # by name it runs, and fails
+
+
+def test_every_benchmark_runs_or_says_what_it_needs() -> None:
+    import re
+
+    bench_dir = Path(__file__).resolve().parents[1] / "benchmarks"
+    for script in sorted(bench_dir.glob("bench_*.py")):
+        text = script.read_text(encoding="utf-8")
+        if "required=True" in text:
+            assert re.search(r"^BENCH_NEEDS_ARGS = ", text, re.MULTILINE), script.name
+
+
 def test_usage_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exc:
         main(["episodes", "--count", "3", "--difficulty", "easy,insane", "--out", "x.json"])

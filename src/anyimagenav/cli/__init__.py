@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 from collections.abc import Sequence
@@ -55,6 +56,18 @@ def _benchmarks_dir(given: str | None) -> Path:
     )
 
 
+_NEEDS_ARGS = re.compile(r"^BENCH_NEEDS_ARGS\s*=\s*[\"'](.+)[\"']\s*$", re.MULTILINE)
+
+
+def _needs_args(script: Path) -> str | None:
+    """The script's ``BENCH_NEEDS_ARGS`` string (the arguments it cannot run without)."""
+    try:
+        found = _NEEDS_ARGS.search(script.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError):
+        return None
+    return found.group(1) if found else None
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     bench_dir = _benchmarks_dir(args.dir)
     available = {p.stem.removeprefix("bench_"): p for p in sorted(bench_dir.glob("bench_*.py"))}
@@ -69,6 +82,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     finals: dict[str, Any] = {}
     status = 0
     for name in names:
+        needs = _needs_args(available[name])
+        if needs and not args.names and not args.bench_args:
+            # Running "all": a benchmark that cannot run without arguments is named,
+            # not failed (it says what it needs in a module-level BENCH_NEEDS_ARGS).
+            print(
+                f"== {name}: skipped, needs {needs} (run: {_PROG} bench {name} --bench-args ...)",
+                flush=True,
+            )
+            continue
         print(f"== {name} ({available[name]})", flush=True)
         proc = subprocess.run(
             [sys.executable, str(available[name]), *args.bench_args],
