@@ -14,7 +14,10 @@ thread, and times, in the same run:
   the geometry backend's ``infer``, the feature backend's ``extract``, the
   occupancy / relevance map updates and keyframe memory ("mapping"), the safe
   planner's ``plan`` and ``distance_from`` ("planning"); the rest of ``act`` is
-  "other". Nested timed calls are counted once, in the innermost stage.
+  "other". Nested timed calls are counted once, in the innermost stage;
+* each guarded geometry call by kind (``verify`` on the short window, ``localize``
+  on the long one, ``confirm`` at arrival): ``calls_<kind>`` and
+  ``call_<kind>_median_ms`` in the JSON line.
 
 Run:  python benchmarks/bench_agent_step.py [--episodes 2] [--max-steps 200] [--profile]
 
@@ -97,6 +100,22 @@ def _instrument(agent: Any, clock: StageClock) -> None:
             planner.distance_from = clock.wrap("planning", planner.distance_from)
 
 
+def _by_kind(agent: Any) -> dict[str, list[float]]:
+    """Time every guarded geometry call by its kind (``verify``, ``localize``, ``confirm``)."""
+    times: dict[str, list[float]] = {}
+    inner = agent.guard.call
+
+    def call(kind: str, fn: Callable[[], Any], *args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return inner(kind, fn, *args, **kwargs)
+        finally:
+            times.setdefault(kind, []).append(1e3 * (time.perf_counter() - t0))
+
+    agent.guard.call = call
+    return times
+
+
 def _pct(values: list[float], q: float) -> float:
     if not values:
         return math.nan
@@ -153,6 +172,7 @@ def run(
     )
     agent = AnyImageNavAgent(agent_cfg, feature_backend=feature, geometry_backend=geometry)  # type: ignore[arg-type]
     _instrument(agent, clock)
+    kinds = _by_kind(agent)
 
     step_ms: list[float] = []
     records: list[dict[str, Any]] = []
@@ -223,6 +243,9 @@ def run(
         out[f"per_step_{s}_ms"] = 1e3 * clock.totals[s] / max(n_steps, 1)
     out["records"] = records
     out["_calls"] = {s: len(clock.calls[s]) for s in STAGES}
+    for kind, ms in sorted(kinds.items()):
+        out[f"calls_{kind}"] = len(ms)
+        out[f"call_{kind}_median_ms"] = statistics.median(ms)
     return out
 
 
@@ -263,6 +286,11 @@ def main(argv: list[str] | None = None) -> int:
     for s in STAGES:
         n = calls[s] if s != "other" else res["steps"]
         print(f"{s:<10} {100 * res[f'share_{s}']:6.1f}% {res[f'per_step_{s}_ms']:8.1f} {n:6d}")
+    kinds = sorted(k.removeprefix("calls_") for k in res if k.startswith("calls_"))
+    if kinds:
+        print(f"\n{'call kind':<10} {'calls':>6} {'median ms':>10}")
+        for kind in kinds:
+            print(f"{kind:<10} {res[f'calls_{kind}']:6d} {res[f'call_{kind}_median_ms']:10.1f}")
     print(
         f"\nagent step median {res['agent_step_median_ms']:.1f} ms (p90 "
         f"{res['agent_step_p90_ms']:.1f}), render median {res['render_median_ms']:.1f} ms, "
