@@ -272,7 +272,9 @@ def test_usage_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_ctrl_c_stops_a_process_pool_run_at_once_and_it_resumes(tmp_path: Path) -> None:
-    eps = _episode_file(tmp_path, n=6)
+    # 12 episodes of 1.5 s on 2 workers: about 9 s of run left after the first result,
+    # so the interrupt lands mid-run even on a loaded machine.
+    eps = _episode_file(tmp_path, n=12)
     out = tmp_path / "run"
     cfg = tmp_path / "slow.json"
     cfg.write_text(json.dumps({"synthetic": {"sleep_s": 1.5}}))
@@ -284,16 +286,17 @@ def test_ctrl_c_stops_a_process_pool_run_at_once_and_it_resumes(tmp_path: Path) 
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (results.exists() and results.read_text()):
         time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
     proc.send_signal(signal.SIGINT)
     t0 = time.monotonic()
     _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130
+    assert proc.returncode == 130, err
     assert time.monotonic() - t0 < 10  # the episodes in flight are not waited for
     assert err.strip().splitlines() == [
         "anyimagenav eval: interrupted; finished results are saved (rerun with --resume to continue)"
     ]
     k = results.read_text().count("\n")
-    assert 1 <= k < 6
+    assert 1 <= k < 12
     assert main([*cmd[3:], "--resume"]) == 0
     ids = sorted(r["episode_id"] for r in read_results(results))
-    assert ids == [f"ep{i:02d}" for i in range(6)]
+    assert ids == [f"ep{i:02d}" for i in range(12)]
