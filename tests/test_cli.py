@@ -281,7 +281,16 @@ def test_ctrl_c_stops_a_process_pool_run_at_once_and_it_resumes(tmp_path: Path) 
     cmd = [sys.executable, "-m", "anyimagenav.cli", "eval", "--episodes", str(eps), "--out",
            str(out), "--runner", SYN, "--config", str(cfg), "--no-progress",
            "--executor", "process", "--workers", "2"]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # The run gets Ctrl-C's default disposition, as from a terminal: under a background
+    # job of a non-interactive shell (``cmd &``) SIGINT is inherited as ignored, and
+    # the run would rightly ignore it too.
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     results = out / "results.jsonl"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not (results.exists() and results.read_text()):
