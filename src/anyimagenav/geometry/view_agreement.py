@@ -17,6 +17,7 @@ Pure numpy.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -25,6 +26,7 @@ from numpy.typing import NDArray
 
 from anyimagenav._validate import as_pose
 from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav.geometry.transforms import rot_z
 from anyimagenav.types import CameraIntrinsics
 
 __all__ = ["LocalAgreement", "ViewAgreement", "best_view_agreement", "view_agreement"]
@@ -124,6 +126,56 @@ def view_agreement(
         ConventionError / DegenerateInputError: A pose is not a rigid (4, 4) transform.
         ConfigError: ``width`` < 8 or a bad ``depth_range_m``.
     """
+    prepared = _prepare(
+        frame_rgb,
+        frame_depth_m,
+        frame_intrinsics,
+        frame_world_from_cam,
+        photo_rgb,
+        photo_intrinsics,
+        width=width,
+        blur_sigma_px=blur_sigma_px,
+        depth_range_m=depth_range_m,
+        colour=colour,
+    )
+    return _score(
+        prepared,
+        as_pose("photo_world_from_cam", photo_world_from_cam),
+        blur_sigma_px=blur_sigma_px,
+        highpass_sigma_px=highpass_sigma_px,
+    )
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Prepared:
+    """What does not depend on the photo camera's pose: lifted frame pixels, photo targets."""
+
+    src_pose: NDArray[np.float64]
+    cam: NDArray[np.float64]
+    """(M, 3) the frame's valid pixels in its camera frame."""
+    values: NDArray[np.float64]
+    """(M, C) their channel values."""
+    targets: list[NDArray[np.float64]]
+    """The photo's channels, area-resized and blurred to (th, tw)."""
+    k_dst: CameraIntrinsics
+    tw: int
+    th: int
+
+
+def _prepare(
+    frame_rgb: NDArray[np.uint8],
+    frame_depth_m: NDArray[np.floating],
+    frame_intrinsics: CameraIntrinsics,
+    frame_world_from_cam: NDArray[np.float64],
+    photo_rgb: NDArray[np.uint8],
+    photo_intrinsics: CameraIntrinsics,
+    *,
+    width: int,
+    blur_sigma_px: float,
+    depth_range_m: tuple[float, float],
+    colour: bool,
+) -> _Prepared:
+    """Validate the inputs and do the pose-independent work once."""
     if width < 8:
         raise ConfigError(f"view_agreement: width must be >= 8, got {width}")
     lo, hi = depth_range_m
@@ -145,7 +197,6 @@ def view_agreement(
     if depth.shape != frame_rgb.shape[:2]:
         raise ShapeError("frame_depth_m", f"shape {frame_rgb.shape[:2]}", depth.shape)
     src_pose = as_pose("frame_world_from_cam", frame_world_from_cam)
-    dst_pose = as_pose("photo_world_from_cam", photo_world_from_cam)
 
     fh, fw = frame_rgb.shape[:2]
     k_src = frame_intrinsics.scaled(fw, fh)
@@ -156,8 +207,7 @@ def view_agreement(
     tw = min(width, pw, math.floor(pw * k_src.fx / k_photo.fx))
     tw = max(tw, 8)
     th = max(1, round(ph * tw / pw))
-    targets = [_area_resize(c, tw, th) for c in _channels(photo_rgb, colour)]
-    k_dst = k_photo.scaled(tw, th)
+    targets = [_blur(_area_resize(c, tw, th), blur_sigma_px) for c in _channels(photo_rgb, colour)]
 
     src = np.stack(_channels(frame_rgb, colour), axis=-1)
     z = depth
@@ -167,10 +217,22 @@ def view_agreement(
     cam = np.stack(
         [(jj + 0.5 - k_src.cx) / k_src.fx * zz, (ii + 0.5 - k_src.cy) / k_src.fy * zz, zz], axis=1
     )
-    dst_from_src = np.linalg.inv(dst_pose) @ src_pose
-    p = cam @ dst_from_src[:3, :3].T + dst_from_src[:3, 3]
+    return _Prepared(src_pose, cam, src[ii, jj], targets, k_photo.scaled(tw, th), tw, th)
+
+
+def _score(
+    prep: _Prepared,
+    dst_pose: NDArray[np.float64],
+    *,
+    blur_sigma_px: float,
+    highpass_sigma_px: float | None,
+) -> ViewAgreement:
+    """Re-render the prepared frame into the photo camera at ``dst_pose`` and correlate."""
+    tw, th, k_dst = prep.tw, prep.th, prep.k_dst
+    dst_from_src = np.linalg.inv(dst_pose) @ prep.src_pose
+    p = prep.cam @ dst_from_src[:3, :3].T + dst_from_src[:3, 3]
     front = p[:, 2] > 1e-3
-    p, vals = p[front], src[ii[front], jj[front]]
+    p, vals = p[front], prep.values[front]
     u = k_dst.fx * p[:, 0] / p[:, 2] + k_dst.cx
     v = k_dst.fy * p[:, 1] / p[:, 2] + k_dst.cy
     ui, vi = np.floor(u).astype(np.intp), np.floor(v).astype(np.intp)
@@ -184,7 +246,7 @@ def view_agreement(
     lin, vals = lin[order], vals[order]
     first = np.ones(lin.size, bool)
     first[1:] = lin[1:] != lin[:-1]
-    mask = np.zeros(tw * th)
+    mask: NDArray[np.float64] = np.zeros(tw * th)
     mask[lin[first]] = 1.0
     mask = mask.reshape(th, tw)
     coverage = float(mask.mean())
@@ -193,13 +255,13 @@ def view_agreement(
         return ViewAgreement(0.0, coverage)
     wsum = _blur(mask, blur_sigma_px)
     scores = []
-    for c, target in enumerate(targets):
-        img = np.zeros(tw * th)
+    for c, photo_blurred in enumerate(prep.targets):
+        img: NDArray[np.float64] = np.zeros(tw * th)
         img[lin[first]] = vals[first, c]
         img = img.reshape(th, tw)
         # Normalised convolution: blur the masked image and the mask, divide.
         rendered = _blur(img * mask, blur_sigma_px) / np.maximum(wsum, 1e-9)
-        photo = _blur(target, blur_sigma_px)
+        photo = photo_blurred
         if highpass_sigma_px is not None:
             wide = _blur(mask, highpass_sigma_px)
             rendered = rendered - _blur(rendered * mask, highpass_sigma_px) / np.maximum(wide, 1e-9)
@@ -237,7 +299,11 @@ def best_view_agreement(
     search_deg: float = 3.0,
     min_coverage: float = 0.0,
     good_ncc: float | None = None,
-    **options: object,
+    width: int = 64,
+    blur_sigma_px: float = 1.0,
+    depth_range_m: tuple[float, float] = (0.05, 20.0),
+    colour: bool = False,
+    highpass_sigma_px: float | None = 4.0,
 ) -> LocalAgreement:
     """:func:`view_agreement` at the hypothesis and, unless it already reaches
     ``good_ncc``, at its 26 neighbours: offsets of ``-search_m, 0, +search_m``
@@ -248,7 +314,7 @@ def best_view_agreement(
     shifted against the photo, and a band-passed NCC falls quickly with such a
     shift; a hypothesis metres off stays unrelated whichever neighbour is tried.
     The search makes the agreement a test of "the right place" rather than of
-    the estimate's last centimetre.
+    the estimate's last centimetre. The frame is lifted once for all hypotheses.
 
     Args:
         frame_rgb, frame_depth_m, frame_intrinsics, frame_world_from_cam,
@@ -257,7 +323,8 @@ def best_view_agreement(
         search_deg: Yaw step, degrees (>= 0).
         min_coverage: Perturbations covering less of the photo do not count.
         good_ncc: Stop at the first hypothesis (the unperturbed one first) reaching it.
-        **options: Passed to :func:`view_agreement` (``width``, ``highpass_sigma_px``, ...).
+        width, blur_sigma_px, depth_range_m, colour, highpass_sigma_px: As
+            :func:`view_agreement`.
 
     Returns:
         The best agreement, its hypothesis and the number evaluated.
@@ -270,6 +337,18 @@ def best_view_agreement(
             f"best_view_agreement: search_m and search_deg must be >= 0, got {search_m}, {search_deg}"
         )
     base = as_pose("photo_world_from_cam", photo_world_from_cam)
+    prepared = _prepare(
+        frame_rgb,
+        frame_depth_m,
+        frame_intrinsics,
+        frame_world_from_cam,
+        photo_rgb,
+        photo_intrinsics,
+        width=width,
+        blur_sigma_px=blur_sigma_px,
+        depth_range_m=depth_range_m,
+        colour=colour,
+    )
     right = base[:3, 0].copy()
     fwd = base[:3, 2].copy()
     right[2] = fwd[2] = 0.0
@@ -277,34 +356,22 @@ def best_view_agreement(
         n = float(np.linalg.norm(v))
         if n > 1e-9:
             v /= n
-    steps = [0.0, -1.0, 1.0]
     hypotheses = [base]
     if search_m > 0 or search_deg > 0:
-        for a in steps:
-            for b in steps:
-                for c in steps:
-                    if a == b == c == 0.0:
-                        continue
-                    yaw = math.radians(c * search_deg)
-                    cz, sz = math.cos(yaw), math.sin(yaw)
-                    turn = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]])
-                    pose = base.copy()
-                    pose[:3, :3] = turn @ base[:3, :3]
-                    pose[:3, 3] = base[:3, 3] + search_m * (a * right + b * fwd)
-                    hypotheses.append(pose)
+        steps = (0.0, -1.0, 1.0)
+        for a, b, c in itertools.product(steps, steps, steps):
+            if a == b == c == 0.0:
+                continue
+            pose = base.copy()
+            pose[:3, :3] = rot_z(math.radians(c * search_deg)) @ base[:3, :3]
+            pose[:3, 3] = base[:3, 3] + search_m * (a * right + b * fwd)
+            hypotheses.append(pose)
     best: tuple[ViewAgreement, NDArray[np.float64]] | None = None
     first: ViewAgreement | None = None
     n = 0
     for pose in hypotheses:
-        agreement = view_agreement(
-            frame_rgb,
-            frame_depth_m,
-            frame_intrinsics,
-            frame_world_from_cam,
-            photo_rgb,
-            photo_intrinsics,
-            pose,
-            **options,  # type: ignore[arg-type]
+        agreement = _score(
+            prepared, pose, blur_sigma_px=blur_sigma_px, highpass_sigma_px=highpass_sigma_px
         )
         n += 1
         if first is None:

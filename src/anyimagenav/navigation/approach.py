@@ -97,10 +97,8 @@ class ApproachConfig:
         check_positive("ApproachConfig", "refuse_radius_m", self.refuse_radius_m, zero_ok=True)
         if not -1.0 <= self.photometric_min_ncc <= 1.0:
             raise ConfigError("ApproachConfig.photometric_min_ncc must be in [-1, 1]")
-        if not (self.photometric_search_m >= 0 and self.photometric_search_deg >= 0):
-            raise ConfigError(
-                "ApproachConfig.photometric_search_m and photometric_search_deg must be >= 0"
-            )
+        for name in ("photometric_search_m", "photometric_search_deg"):
+            check_positive("ApproachConfig", name, getattr(self, name), zero_ok=True)
         if not 0.0 <= self.photometric_min_coverage <= 1.0:
             raise ConfigError("ApproachConfig.photometric_min_coverage must be in [0, 1]")
         if self.max_confirmations < 0:
