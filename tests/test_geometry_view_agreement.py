@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from anyimagenav.errors import ConfigError, ShapeError
-from anyimagenav.geometry import view_agreement
+from anyimagenav.geometry import best_view_agreement, view_agreement
 from anyimagenav.geometry.transforms import make_pose
 from anyimagenav.types import CameraIntrinsics
 
@@ -80,8 +80,11 @@ def test_invariant_to_a_common_rigid_motion(x: float, y: float, yaw: float, dz: 
     move = make_pose(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), [x, y, dz])
     a = view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, hyp)
     b = view_agreement(IMG, PLANE, K, move, IMG, K, move @ hyp)
+    # Rounding moves points lying on a pixel border into the neighbouring pixel, so
+    # the two re-renders differ in a few pixels: 0.02 of coverage, 0.05 of NCC (a
+    # hypothesis 0.23 m off scores ~0.2, where a pixel matters most).
     assert b.coverage == pytest.approx(a.coverage, abs=0.02)
-    assert b.ncc == pytest.approx(a.ncc, abs=0.02)
+    assert b.ncc == pytest.approx(a.ncc, abs=0.05)
 
 
 def test_bad_input_names_the_argument() -> None:
@@ -100,7 +103,6 @@ _LEVEL[2, 3] = 1.0
 
 
 def test_local_search_recovers_an_estimate_one_step_off() -> None:
-    from anyimagenav.geometry import best_view_agreement
 
     off = _LEVEL.copy()
     off[:3, 3] += 0.1 * _LEVEL[:3, 0]  # 0.1 m to the camera's right: 3.2 px at 2 m
@@ -119,7 +121,6 @@ def test_local_search_recovers_an_estimate_one_step_off() -> None:
 
 
 def test_local_search_does_not_rescue_a_wrong_place() -> None:
-    from anyimagenav.geometry import best_view_agreement
 
     far = _LEVEL.copy()
     far[:3, 3] += 0.5 * _LEVEL[:3, 0]  # 16 px at 2 m: another part of the texture
@@ -132,7 +133,6 @@ def test_local_search_does_not_rescue_a_wrong_place() -> None:
 @settings(max_examples=20, deadline=None)
 @given(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(-0.2, 0.2))
 def test_local_search_is_never_worse_than_the_hypothesis(dx: float, dy: float, dyaw: float) -> None:
-    from anyimagenav.geometry import best_view_agreement
 
     hyp = _LEVEL.copy()
     c, s = np.cos(dyaw), np.sin(dyaw)
@@ -142,3 +142,72 @@ def test_local_search_is_never_worse_than_the_hypothesis(dx: float, dy: float, d
     found = best_view_agreement(IMG, PLANE, K, _LEVEL, IMG, K, hyp)
     assert found.agreement.ncc >= plain.ncc - 1e-12
     assert 1 <= found.evaluated <= 27
+
+
+def _with_picture(img: np.ndarray) -> np.ndarray:
+    """``img`` with a high-contrast picture (2-px blocks) filling one 16 x 16 cell."""
+    out = img.copy()
+    blocks = np.random.default_rng(7).random((8, 8)) > 0.5
+    picture = (np.kron(blocks, np.ones((2, 2))) * 255).astype(np.uint8)
+    out[16:32, 16:32] = picture[:, :, None]
+    return out
+
+
+def test_worst_cell_finds_the_part_of_the_photo_the_view_lacks() -> None:
+    # The same textured wall, but the photo also shows a picture the view lacks (a
+    # repeat of a tiled wall texture elsewhere): the whole image still agrees, the
+    # picture's cell does not.
+    photo = _with_picture(IMG)
+    same = view_agreement(photo, PLANE, K, np.eye(4), photo, K, np.eye(4))
+    assert same.worst_cell_ncc == pytest.approx(1.0, abs=1e-9)
+    lacks = view_agreement(IMG, PLANE, K, np.eye(4), photo, K, np.eye(4))
+    assert lacks.ncc > 0.65
+    assert lacks.worst_cell_ncc < 0.2
+    # Every cell counts when the structure threshold is 0; a 1 x 1 grid is the image.
+    whole = view_agreement(IMG, PLANE, K, np.eye(4), photo, K, np.eye(4), cells=1)
+    assert whole.worst_cell_ncc == pytest.approx(whole.ncc, abs=1e-9)
+
+
+def test_worst_cell_with_nothing_covered_is_defined() -> None:
+    away = np.diag([-1.0, 1.0, -1.0, 1.0])
+    a = view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, away)
+    assert a.worst_cell_ncc == 0.0
+    with pytest.raises(ConfigError, match="cells"):
+        view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, np.eye(4), cells=0)
+    with pytest.raises(ConfigError, match="cell_min_energy"):
+        view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, np.eye(4), cell_min_energy=1.5)
+
+
+def test_search_stops_only_where_both_scores_pass() -> None:
+    photo = _with_picture(IMG)
+    # Without the cell requirement the unperturbed hypothesis is good enough at once;
+    # with it, no hypothesis passes and the search scores all 27.
+    quick = best_view_agreement(IMG, PLANE, K, _LEVEL, photo, K, _LEVEL, good_ncc=0.6)
+    assert quick.evaluated == 1
+    strict = best_view_agreement(
+        IMG,
+        PLANE,
+        K,
+        _LEVEL,
+        photo,
+        K,
+        _LEVEL,
+        accept=lambda a: a.ncc >= 0.6 and a.worst_cell_ncc >= 0.5,
+    )
+    assert strict.evaluated == 27 and strict.agreement.worst_cell_ncc < 0.5
+
+
+def test_chroma_distance_ignores_camera_colour_and_sees_other_colours() -> None:
+    grey = IMG[:, :, :1].astype(np.float64)
+    tint = np.where(np.arange(64)[:, None, None] < 32, [0.9, 0.9, 1.0], [1.0, 0.7, 0.4])
+    view = np.clip(grey * tint, 0, 255).astype(np.uint8)  # blue-grey wall, brown floor
+
+    def chroma(photo: np.ndarray) -> float:
+        return view_agreement(view, PLANE, K, np.eye(4), photo, K, np.eye(4)).chroma_distance
+
+    assert chroma(view) == pytest.approx(0.0, abs=1e-12)
+    gains = np.clip(view * np.array([1.2, 1.0, 0.8]) * 0.9, 0, 255).astype(np.uint8)
+    gamma = (255 * (view / 255.0) ** 2.2).astype(np.uint8)
+    assert chroma(gains) < 0.02 and chroma(gamma) < 0.08  # measured 0.005, 0.047
+    other_floor = np.where(np.arange(64)[:, None, None] < 32, [0.9, 0.9, 1.0], [0.5, 0.8, 0.9])
+    assert chroma(np.clip(grey * other_floor, 0, 255).astype(np.uint8)) > 0.2  # 0.45

@@ -73,6 +73,7 @@ def check(
     localizer: Any,
     *,
     rgb: np.ndarray = IMG,
+    goal_rgb: np.ndarray = IMG,
     photometric: bool = True,
     estimate: np.ndarray | None = EYE,
     **cfg: Any,
@@ -87,7 +88,13 @@ def check(
     cur = Observation(rgb, np.ones((64, 64), np.float32), np.eye(4), K)
     notes: list = []
     res = arrival.check(
-        np.zeros(2), np.zeros(2), [cur], GeometryView(rgb=IMG, intrinsics=K), 5, notes, estimate
+        np.zeros(2),
+        np.zeros(2),
+        [cur],
+        GeometryView(rgb=goal_rgb, intrinsics=K),
+        5,
+        notes,
+        estimate,
     )
     return arrival, res, notes
 
@@ -133,6 +140,48 @@ def test_photometric_check_rerenders_from_the_estimate() -> None:
     _, res, _ = check(Verifier(), Localizer(0.0), rgb=OTHER, estimate=away)
     assert res.verdict is ArrivalVerdict.CONFIRMED
     assert res.ncc is None and res.coverage == 0.0
+
+
+def test_a_view_lacking_part_of_the_photo_is_rejected() -> None:
+    # The view agrees with the photo everywhere but in one 16 x 16 cell (inverted there:
+    # a picture the view lacks): the whole image still correlates (0.8), the cell not.
+    part = IMG.copy()
+    part[16:32, 16:32] = 255 - IMG[16:32, 16:32]
+    arrival, res, _ = check(Verifier(crash=True), Localizer(0.0), rgb=part)
+    assert res.verdict is ArrivalVerdict.REJECTED and not res.verify_called
+    assert res.ncc is not None and res.ncc > 0.65 + 0.1
+    assert res.cell_ncc is not None and res.cell_ncc < -0.5
+    assert "structured parts" in res.reason and arrival.guard.calls == 0
+    # Disabled: the geometric check decides.
+    _, res, _ = check(Verifier(), Localizer(0.1), rgb=part, photometric_min_cell_ncc=-1.0)
+    assert res.verdict is ArrivalVerdict.CONFIRMED
+
+
+def test_a_view_of_other_colours_is_rejected() -> None:
+    # Same grey image (the band-passed grey NCC is 1), but the lower half (a floor) is
+    # brown in the photo and blue in the view.
+    grey = IMG.mean(axis=2, keepdims=True)
+    brown, blue = np.array([1.2, 0.9, 0.6]), np.array([0.6, 0.9, 1.2])
+    photo = np.repeat(grey, 3, axis=2) * 0.8
+    view = photo.copy()
+    photo[32:] *= brown
+    view[32:] *= blue
+    photo, view = photo.astype(np.uint8), view.astype(np.uint8)
+    # Off by default (the geometric check decides); on, it rejects before any call.
+    _, res, _ = check(Verifier(), Localizer(0.1), rgb=view, goal_rgb=photo)
+    assert res.verdict is ArrivalVerdict.CONFIRMED
+    _, res, _ = check(
+        Verifier(crash=True), Localizer(0.0), rgb=view, goal_rgb=photo, photometric_max_chroma=0.15
+    )
+    assert res.verdict is ArrivalVerdict.REJECTED and not res.verify_called
+    assert res.ncc is not None and res.ncc > 0.95
+    assert "colour" in res.reason
+    # The same colours under another white balance and exposure still agree.
+    tinted = np.clip(view * np.array([1.3, 1.0, 0.8]) * 1.2, 0, 255).astype(np.uint8)
+    _, res, _ = check(
+        Verifier(), Localizer(0.1), rgb=view, goal_rgb=tinted, photometric_max_chroma=0.15
+    )
+    assert res.verdict is ArrivalVerdict.CONFIRMED
 
 
 def test_fault_limit_and_switch() -> None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +42,20 @@ class ViewAgreement:
     (0 when nothing is covered or either image is flat there)."""
     coverage: float
     """Fraction of the photo's pixels (at the comparison resolution) the frame covers."""
+    worst_cell_ncc: float = 0.0
+    """The lowest NCC over the cells of a ``cells`` x ``cells`` grid on the photo that
+    the frame covers at least half of and where the photo has structure (band-passed
+    energy at least ``cell_min_energy`` of its most structured such cell's); the
+    whole-image ``ncc`` when no cell is covered that well. A view that agrees on a
+    repeated wall texture but lacks the photo's picture, shelf or doorway agrees
+    overall and disagrees in that cell."""
+    chroma_distance: float = 0.0
+    """How much the colours differ: the mean over the grid cells covered at least half
+    of the distance between frame and photo in log-chromaticity (log R/G, log B/G,
+    each image's mean removed: exposure and white balance drop out; the photo's
+    spread fitted to the frame's: gamma and saturation mostly do). About 0.01-0.05
+    at the same place, 0.1-0.2 when a wooden floor is compared with a tiled one;
+    0 when no cell is covered that well."""
 
 
 def _channels(rgb: NDArray[np.uint8], colour: bool) -> list[NDArray[np.float64]]:
@@ -93,6 +108,8 @@ def view_agreement(
     depth_range_m: tuple[float, float] = (0.05, 20.0),
     colour: bool = False,
     highpass_sigma_px: float | None = 4.0,
+    cells: int = 4,
+    cell_min_energy: float = 0.5,
 ) -> ViewAgreement:
     """Re-render an RGB-D frame from a hypothesised photo camera and correlate with the photo.
 
@@ -117,6 +134,9 @@ def view_agreement(
             Without it, the bright-ceiling / wall / dark-floor layout every room
             shares correlated unrelated views at up to 0.90; with it (4 px) at most
             0.34. None keeps the low frequencies.
+        cells: Grid size of :attr:`ViewAgreement.worst_cell_ncc` (cells per side, >= 1).
+        cell_min_energy: Structure a cell needs to count there, as a fraction of the
+            most structured covered cell's band-passed energy (in [0, 1]).
 
     Returns:
         The agreement; ``ncc`` 0 and ``coverage`` 0 when no frame pixel lands in the photo.
@@ -124,8 +144,9 @@ def view_agreement(
     Raises:
         ShapeError: Images of the wrong shape or dtype, or depth not matching the frame.
         ConventionError / DegenerateInputError: A pose is not a rigid (4, 4) transform.
-        ConfigError: ``width`` < 8 or a bad ``depth_range_m``.
+        ConfigError: ``width`` < 8, a bad ``depth_range_m``, ``cells`` or ``cell_min_energy``.
     """
+    _check_cells(cells, cell_min_energy)
     prepared = _prepare(
         frame_rgb,
         frame_depth_m,
@@ -143,7 +164,83 @@ def view_agreement(
         as_pose("photo_world_from_cam", photo_world_from_cam),
         blur_sigma_px=blur_sigma_px,
         highpass_sigma_px=highpass_sigma_px,
+        cells=cells,
+        cell_min_energy=cell_min_energy,
     )
+
+
+def _check_cells(cells: int, cell_min_energy: float) -> None:
+    if not (isinstance(cells, int) and cells >= 1):
+        raise ConfigError(f"view_agreement: cells must be an int >= 1, got {cells!r}")
+    if not 0.0 <= cell_min_energy <= 1.0:
+        raise ConfigError(
+            f"view_agreement: cell_min_energy must be in [0, 1], got {cell_min_energy!r}"
+        )
+
+
+def _cell_index(shape: tuple[int, int], cells: int) -> NDArray[np.intp]:
+    """(h, w) grid-cell index of each pixel (row-major cells, ``cells`` per side)."""
+    th, tw = shape
+    rows = np.minimum(np.arange(th) * cells // th, cells - 1)
+    cols = np.minimum(np.arange(tw) * cells // tw, cells - 1)
+    return np.asarray(rows[:, None] * cells + cols[None, :], np.intp)
+
+
+def _cell_sums(
+    index: NDArray[np.intp], values: NDArray[np.float64], n_cells: int
+) -> NDArray[np.float64]:
+    return np.bincount(index, weights=values, minlength=n_cells)
+
+
+def _cell_nccs(
+    a: NDArray[np.float64],
+    b: NDArray[np.float64],
+    sel: NDArray[np.bool_],
+    cell: NDArray[np.intp],
+    n_cells: int,
+    usable: NDArray[np.bool_],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """NCC of ``a`` and ``b`` and ``b``'s energy (variance) in each usable grid cell."""
+    idx, x, y = cell[sel], a[sel], b[sel]
+    n = np.maximum(_cell_sums(idx, np.ones_like(x), n_cells), 1.0)
+    sx, sy = _cell_sums(idx, x, n_cells), _cell_sums(idx, y, n_cells)
+    vxx = np.maximum(_cell_sums(idx, x * x, n_cells) - sx * sx / n, 0.0)
+    vyy = np.maximum(_cell_sums(idx, y * y, n_cells) - sy * sy / n, 0.0)
+    vxy = _cell_sums(idx, x * y, n_cells) - sx * sy / n
+    denom = np.sqrt(vxx * vyy)
+    ncc = np.where(denom > 1e-12, vxy / np.maximum(denom, 1e-300), 0.0)
+    return ncc[usable], (vyy / n)[usable]
+
+
+def _cell_chroma_distances(
+    a: NDArray[np.float64],
+    b: NDArray[np.float64],
+    sel: NDArray[np.bool_],
+    cell: NDArray[np.intp],
+    n_cells: int,
+    usable: NDArray[np.bool_],
+) -> NDArray[np.float64]:
+    """Colour difference of (h, w, 3) images ``a`` and ``b`` in each usable grid cell.
+
+    Each cell's mean colour becomes a log-chromaticity (log R/G, log B/G), minus the
+    image's mean over the cells: exposure and white-balance gains drop out, and a
+    gamma or saturation change scales what is left, so ``b``'s is scaled by the one
+    gain in [0.5, 2.5] that fits ``a``'s best. The distance is the rest.
+    """
+    idx = cell[sel]
+    count = np.bincount(idx, minlength=n_cells)[usable].astype(np.float64)
+    weight = count / max(float(count.sum()), 1.0)
+    dev = []
+    for img in (a, b):
+        px = img[sel]
+        sums = np.stack([_cell_sums(idx, px[:, c], n_cells) for c in range(3)], axis=1)
+        logs = np.log(np.maximum(sums[usable] / np.maximum(count, 1.0)[:, None], 1.0 / 255.0))
+        chroma = np.stack([logs[:, 0] - logs[:, 1], logs[:, 2] - logs[:, 1]], axis=1)
+        dev.append(chroma - (weight[:, None] * chroma).sum(axis=0))
+    da, db = dev
+    power = float((db * db).sum())
+    gain = float(np.clip((da * db).sum() / power, 0.5, 2.5)) if power > 1e-12 else 1.0
+    return np.asarray(np.linalg.norm(da - gain * db, axis=1), np.float64)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -157,6 +254,10 @@ class _Prepared:
     """(M, C) their channel values."""
     targets: list[NDArray[np.float64]]
     """The photo's channels, area-resized and blurred to (th, tw)."""
+    rgb: NDArray[np.float64]
+    """(M, 3) the frame's valid pixels' colour in [0, 1]."""
+    photo_rgb: NDArray[np.float64]
+    """(th, tw, 3) the photo's colour, area-resized."""
     k_dst: CameraIntrinsics
     tw: int
     th: int
@@ -217,7 +318,21 @@ def _prepare(
     cam = np.stack(
         [(jj + 0.5 - k_src.cx) / k_src.fx * zz, (ii + 0.5 - k_src.cy) / k_src.fy * zz, zz], axis=1
     )
-    return _Prepared(src_pose, cam, src[ii, jj], targets, k_photo.scaled(tw, th), tw, th)
+    rgb = frame_rgb[ii, jj].astype(np.float64) / 255.0
+    photo_small = np.stack(
+        [_area_resize(c, tw, th) for c in _channels(photo_rgb, colour=True)], axis=-1
+    )
+    return _Prepared(
+        src_pose=src_pose,
+        cam=cam,
+        values=src[ii, jj],
+        targets=targets,
+        rgb=rgb,
+        photo_rgb=photo_small,
+        k_dst=k_photo.scaled(tw, th),
+        tw=tw,
+        th=th,
+    )
 
 
 def _score(
@@ -226,13 +341,15 @@ def _score(
     *,
     blur_sigma_px: float,
     highpass_sigma_px: float | None,
+    cells: int,
+    cell_min_energy: float,
 ) -> ViewAgreement:
     """Re-render the prepared frame into the photo camera at ``dst_pose`` and correlate."""
     tw, th, k_dst = prep.tw, prep.th, prep.k_dst
     dst_from_src = np.linalg.inv(dst_pose) @ prep.src_pose
     p = prep.cam @ dst_from_src[:3, :3].T + dst_from_src[:3, 3]
-    front = p[:, 2] > 1e-3
-    p, vals = p[front], prep.values[front]
+    src = np.flatnonzero(p[:, 2] > 1e-3)
+    p = p[src]
     u = k_dst.fx * p[:, 0] / p[:, 2] + k_dst.cx
     v = k_dst.fy * p[:, 1] / p[:, 2] + k_dst.cy
     ui, vi = np.floor(u).astype(np.intp), np.floor(v).astype(np.intp)
@@ -240,37 +357,61 @@ def _score(
     if not inside.any():
         return ViewAgreement(0.0, 0.0)
     lin = vi[inside] * tw + ui[inside]
-    depth_dst, vals = p[inside, 2], vals[inside]
+    depth_dst, src = p[inside, 2], src[inside]
     # z-buffer: the nearest point per pixel wins.
     order = np.lexsort((depth_dst, lin))
-    lin, vals = lin[order], vals[order]
+    lin, src = lin[order], src[order]
     first = np.ones(lin.size, bool)
     first[1:] = lin[1:] != lin[:-1]
+    lin, winners = lin[first], src[first]
     mask: NDArray[np.float64] = np.zeros(tw * th)
-    mask[lin[first]] = 1.0
+    mask[lin] = 1.0
     mask = mask.reshape(th, tw)
     coverage = float(mask.mean())
     sel = mask > 0
     if sel.sum() < 16:
         return ViewAgreement(0.0, coverage)
     wsum = _blur(mask, blur_sigma_px)
+    # Grid cells the frame covers at least half of.
+    cell = _cell_index((th, tw), cells)
+    n_cells = cells * cells
+    usable = np.bincount(cell[sel], minlength=n_cells) >= 0.5 * np.bincount(
+        cell.ravel(), minlength=n_cells
+    )
+    wide = _blur(mask, highpass_sigma_px) if highpass_sigma_px is not None else None
     scores = []
+    cell_ncc: list[NDArray[np.float64]] = []
+    cell_energy: list[NDArray[np.float64]] = []
     for c, photo_blurred in enumerate(prep.targets):
         img: NDArray[np.float64] = np.zeros(tw * th)
-        img[lin[first]] = vals[first, c]
+        img[lin] = prep.values[winners, c]
         img = img.reshape(th, tw)
         # Normalised convolution: blur the masked image and the mask, divide.
         rendered = _blur(img * mask, blur_sigma_px) / np.maximum(wsum, 1e-9)
         photo = photo_blurred
-        if highpass_sigma_px is not None:
-            wide = _blur(mask, highpass_sigma_px)
+        if wide is not None and highpass_sigma_px is not None:
             rendered = rendered - _blur(rendered * mask, highpass_sigma_px) / np.maximum(wide, 1e-9)
             photo = photo - _blur(photo * mask, highpass_sigma_px) / np.maximum(wide, 1e-9)
         a = rendered[sel] - rendered[sel].mean()
         b = photo[sel] - photo[sel].mean()
         denom = float(np.sqrt((a * a).sum() * (b * b).sum()))
         scores.append(float((a * b).sum() / denom) if denom > 1e-12 else 0.0)
-    return ViewAgreement(float(np.mean(scores)), coverage)
+        cn, ce = _cell_nccs(rendered, photo, sel, cell, n_cells, usable)
+        cell_ncc.append(cn)
+        cell_energy.append(ce)
+    ncc = float(np.mean(scores))
+    worst = ncc
+    if cell_ncc[0].size:
+        per_cell = np.mean(cell_ncc, axis=0)
+        energy = np.mean(cell_energy, axis=0)
+        structured = energy >= cell_min_energy * energy.max()
+        worst = float(per_cell[structured].min()) if energy.max() > 0 else ncc
+    rendered_rgb = np.zeros((tw * th, 3))
+    rendered_rgb[lin] = prep.rgb[winners]
+    chroma = _cell_chroma_distances(
+        rendered_rgb.reshape(th, tw, 3), prep.photo_rgb, sel, cell, n_cells, usable
+    )
+    return ViewAgreement(ncc, coverage, worst, float(chroma.mean()) if chroma.size else 0.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -299,11 +440,14 @@ def best_view_agreement(
     search_deg: float = 3.0,
     min_coverage: float = 0.0,
     good_ncc: float | None = None,
+    accept: Callable[[ViewAgreement], bool] | None = None,
     width: int = 64,
     blur_sigma_px: float = 1.0,
     depth_range_m: tuple[float, float] = (0.05, 20.0),
     colour: bool = False,
     highpass_sigma_px: float | None = 4.0,
+    cells: int = 4,
+    cell_min_energy: float = 0.5,
 ) -> LocalAgreement:
     """:func:`view_agreement` at the hypothesis and, unless it already reaches
     ``good_ncc``, at its 26 neighbours: offsets of ``-search_m, 0, +search_m``
@@ -323,8 +467,12 @@ def best_view_agreement(
         search_deg: Yaw step, degrees (>= 0).
         min_coverage: Perturbations covering less of the photo do not count.
         good_ncc: Stop at the first hypothesis (the unperturbed one first) reaching it.
-        width, blur_sigma_px, depth_range_m, colour, highpass_sigma_px: As
-            :func:`view_agreement`.
+        accept: Stop at the first hypothesis (covering ``min_coverage``) for which it
+            returns True, and return that one even when another scored a higher NCC
+            (a check of several scores: ``lambda a: a.ncc >= 0.65 and
+            a.worst_cell_ncc >= 0.2``); with ``good_ncc``, both must hold.
+        width, blur_sigma_px, depth_range_m, colour, highpass_sigma_px, cells,
+            cell_min_energy: As :func:`view_agreement`.
 
     Returns:
         The best agreement, its hypothesis and the number evaluated.
@@ -336,6 +484,7 @@ def best_view_agreement(
         raise ConfigError(
             f"best_view_agreement: search_m and search_deg must be >= 0, got {search_m}, {search_deg}"
         )
+    _check_cells(cells, cell_min_energy)
     base = as_pose("photo_world_from_cam", photo_world_from_cam)
     prepared = _prepare(
         frame_rgb,
@@ -371,15 +520,27 @@ def best_view_agreement(
     n = 0
     for pose in hypotheses:
         agreement = _score(
-            prepared, pose, blur_sigma_px=blur_sigma_px, highpass_sigma_px=highpass_sigma_px
+            prepared,
+            pose,
+            blur_sigma_px=blur_sigma_px,
+            highpass_sigma_px=highpass_sigma_px,
+            cells=cells,
+            cell_min_energy=cell_min_energy,
         )
         n += 1
         if first is None:
             first = agreement
-        if agreement.coverage >= min_coverage and (best is None or agreement.ncc > best[0].ncc):
+        if agreement.coverage < min_coverage:
+            continue
+        good = (good_ncc is not None or accept is not None) and (
+            (good_ncc is None or agreement.ncc >= good_ncc)
+            and (accept is None or accept(agreement))
+        )
+        if good:
             best = (agreement, pose)
-            if good_ncc is not None and agreement.ncc >= good_ncc:
-                break
+            break
+        if best is None or agreement.ncc > best[0].ncc:
+            best = (agreement, pose)
     if best is None:
         assert first is not None
         return LocalAgreement(first, base, n)

@@ -64,6 +64,22 @@ class ApproachConfig:
     percentile of 0.86 clean and 0.65 with the standard sensor noise; elsewhere at
     most 0.34 clean and 0.37 with noise. Wrong registrations are not random views:
     one that matched a look-alike room corner scored 0.56, hence 0.65."""
+    photometric_min_cell_ncc: float = 0.2
+    """And no structured part of the goal photo may disagree: the re-rendered frame's
+    :attr:`~anyimagenav.geometry.ViewAgreement.worst_cell_ncc` (4 x 4 cells where the
+    photo has at least half its most structured cell's band-passed energy) must reach
+    this. A wall of a repeated texture agrees overall with a photo of the same wall
+    elsewhere; the photo's picture, shelf or doorway then disagrees in its cell.
+    -1 disables it."""
+    photometric_max_chroma: float | None = None
+    """When set, the colours must agree too: the re-rendered frame's
+    :attr:`~anyimagenav.geometry.ViewAgreement.chroma_distance` (log-chromaticity,
+    exposure, white balance and a gamma / saturation gain factored out) must not
+    exceed this. Off by default: on the development scenes' look-alike
+    registrations that pass the NCC checks it catches 1 of 14 more at 0.15, and a
+    goal photo whose gamma differs by 2.2 (a linear-light renderer) already scores
+    up to 0.13 at the right place. Worth it (about 0.1) when the goal photos come
+    from the robot's own camera."""
     photometric_search_m: float = 0.1
     """When the estimated goal camera does not reach ``photometric_min_ncc``, the
     check also tries it moved by this much right / left / forward / back (with
@@ -97,6 +113,10 @@ class ApproachConfig:
         check_positive("ApproachConfig", "refuse_radius_m", self.refuse_radius_m, zero_ok=True)
         if not -1.0 <= self.photometric_min_ncc <= 1.0:
             raise ConfigError("ApproachConfig.photometric_min_ncc must be in [-1, 1]")
+        if self.photometric_max_chroma is not None and not self.photometric_max_chroma >= 0.0:
+            raise ConfigError("ApproachConfig.photometric_max_chroma must be >= 0 or None")
+        if not -1.0 <= self.photometric_min_cell_ncc <= 1.0:
+            raise ConfigError("ApproachConfig.photometric_min_cell_ncc must be in [-1, 1]")
         for name in ("photometric_search_m", "photometric_search_deg"):
             check_positive("ApproachConfig", name, getattr(self, name), zero_ok=True)
         if not 0.0 <= self.photometric_min_coverage <= 1.0:

@@ -73,6 +73,8 @@ class ArrivalResult:
     """The photometric score (None: not applicable or not run)."""
     coverage: float | None = None
     """Fraction of the goal photo the re-rendered frame covered (None: not run)."""
+    cell_ncc: float | None = None
+    """The photometric score's worst structured part (None: not applicable or not run)."""
     offset_m: float = math.inf
     """Where the goal registers, metres from the agent (inf: it did not)."""
     verification: VerificationResult | None = None
@@ -187,7 +189,8 @@ class ArrivalCheck:
             current, frames = memory.frames[-1], memory.short().frames
         else:
             current, frames = memory[-1], tuple(memory)
-        ncc = coverage = None
+        ncc = coverage = cell_ncc = chroma = None
+        max_chroma = ap.photometric_max_chroma
         if (
             self.photometric
             and ap.photometric_min_ncc > -1.0
@@ -206,10 +209,16 @@ class ArrivalCheck:
                 search_deg=ap.photometric_search_deg,
                 min_coverage=ap.photometric_min_coverage,
                 good_ncc=ap.photometric_min_ncc,
+                accept=lambda a: (
+                    a.worst_cell_ncc >= ap.photometric_min_cell_ncc
+                    and (max_chroma is None or a.chroma_distance <= max_chroma)
+                ),
             ).agreement
             coverage = agreement.coverage
             if coverage >= ap.photometric_min_coverage:
                 ncc = agreement.ncc
+                cell_ncc = agreement.worst_cell_ncc
+                chroma = agreement.chroma_distance
         if ncc is not None and ncc < ap.photometric_min_ncc:
             return self._reject(
                 target_xy,
@@ -217,23 +226,51 @@ class ArrivalCheck:
                 f"photo with NCC {ncc:.2f} < {ap.photometric_min_ncc}",
                 ncc=ncc,
                 coverage=coverage,
+                cell_ncc=cell_ncc,
+            )
+        if cell_ncc is not None and cell_ncc < ap.photometric_min_cell_ncc:
+            return self._reject(
+                target_xy,
+                f"the view here, re-rendered from the estimated goal camera, matches the goal "
+                f"photo overall (NCC {ncc:.2f}) but not in one of its structured parts "
+                f"(NCC {cell_ncc:.2f} < {ap.photometric_min_cell_ncc})",
+                ncc=ncc,
+                coverage=coverage,
+                cell_ncc=cell_ncc,
+            )
+        if chroma is not None and max_chroma is not None and chroma > max_chroma:
+            return self._reject(
+                target_xy,
+                f"the view here, re-rendered from the estimated goal camera, matches the goal "
+                f"photo in grey (NCC {ncc:.2f}) but not in colour (chromaticity distance "
+                f"{chroma:.3f} > {max_chroma})",
+                ncc=ncc,
+                coverage=coverage,
+                cell_ncc=cell_ncc,
             )
         if ncc is not None:
             notes.append(
                 Event(
                     EventKind.ARRIVAL_VIEW_MATCHED,
-                    f"arrival view matches the goal photo (NCC {ncc:.2f}, coverage {coverage:.2f})",
+                    f"arrival view matches the goal photo (NCC {ncc:.2f}, worst part "
+                    f"{cell_ncc:.2f}, colour distance {chroma:.3f}, coverage {coverage:.2f})",
                 )
             )
         # The photometric check costs no backend call and runs on every arrival; the
         # geometric one is limited to max_confirmations per episode and by the budget.
         if self.checks >= ap.max_confirmations or self.guard.exhausted:
-            return ArrivalResult(ArrivalVerdict.NOT_CHECKED, ncc=ncc, coverage=coverage)
+            return ArrivalResult(
+                ArrivalVerdict.NOT_CHECKED, ncc=ncc, coverage=coverage, cell_ncc=cell_ncc
+            )
         self.checks += 1
         ver = self.guard.call("confirm", lambda: self.verifier.verify(frames, goal), step, notes)
         if ver is None:
             return ArrivalResult(
-                ArrivalVerdict.UNCONFIRMED, ncc=ncc, coverage=coverage, verify_called=True
+                ArrivalVerdict.UNCONFIRMED,
+                ncc=ncc,
+                coverage=coverage,
+                cell_ncc=cell_ncc,
+                verify_called=True,
             )
         offset = math.inf
         if ver.accepted and ver.prediction is not None:
@@ -255,13 +292,20 @@ class ArrivalCheck:
                 ArrivalVerdict.CONFIRMED,
                 ncc=ncc,
                 coverage=coverage,
+                cell_ncc=cell_ncc,
                 offset_m=offset,
                 verification=ver,
                 verify_called=True,
             )
         why = ver.reason or f"the goal registers {offset:.2f} m away"
         return self._reject(
-            target_xy, why, ncc=ncc, coverage=coverage, offset_m=offset, verification=ver
+            target_xy,
+            why,
+            ncc=ncc,
+            coverage=coverage,
+            cell_ncc=cell_ncc,
+            offset_m=offset,
+            verification=ver,
         )
 
     def _reject(
@@ -271,6 +315,7 @@ class ArrivalCheck:
         *,
         ncc: float | None,
         coverage: float | None = None,
+        cell_ncc: float | None = None,
         offset_m: float = math.inf,
         verification: VerificationResult | None = None,
     ) -> ArrivalResult:
@@ -280,6 +325,7 @@ class ArrivalCheck:
             reason=f"arrival check failed ({why})",
             ncc=ncc,
             coverage=coverage,
+            cell_ncc=cell_ncc,
             offset_m=offset_m,
             verification=verification,
             verify_called=verification is not None,
