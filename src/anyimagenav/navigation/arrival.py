@@ -11,8 +11,10 @@ Two confirmations before STOP (both beyond the paper, see docs/components/agent.
   to stop. Measured on the development split's scenes (2 cm / 0.5 deg or 20 cm /
   15 deg off the goal, agent or Instance goal cameras, 349 views; 240 views from
   other places): at the goal a 1st percentile of 0.86 clean and 0.65 with the
-  standard sensor noise, elsewhere at most 0.34 (0.37 with noise). It costs no
-  backend call and runs on every arrival;
+  standard sensor noise, elsewhere at most 0.34 (0.37 with noise). Every
+  structured cell of a 4 x 4 grid must agree as well (``worst_cell_ncc``): a
+  repeated wall texture matches overall, the photo's picture or doorway does not.
+  It costs no backend call and runs on every arrival;
 * geometric (one backend call, ``max_confirmations`` per episode): the short
   window, whose newest frame now looks along the estimated goal heading, is
   verified again and the goal localized from that prediction; it must register
