@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from anyimagenav.mapping import GridSpec, OccupancyMap, OccupancyMapConfig
@@ -134,3 +136,27 @@ def test_coverage_follows_the_goal_like_places_before_giving_up() -> None:
     assert sched.no_frontier(there, 0.0, cm, notes, places).status is FallbackStatus.SCAN
     assert sched.no_frontier(there, 0.0, cm, notes, places).status is FallbackStatus.GIVE_UP
     assert len(asked) == 1
+
+
+def test_goal_like_places_are_revisited_closer_to_what_they_saw() -> None:
+    sched = ScanScheduler(ExploreConfig(look_around=False))
+    wall = np.full((30, 30), 4.0, np.float32)  # the view's centre sees a surface 4 m ahead
+    wall[:10] = 0.0  # invalid depth outside the central ninth does not matter
+    sched.note_view(np.array([1.0, 2.0]), 0.9, math.pi / 2, wall)
+    np.testing.assert_allclose(sched.best_unscanned_place(), [1.0, 4.5], atol=1e-9)  # 1.5 m off
+    # Nearer than the standoff, no depth, no heading, or switched off: where it stood.
+    sched = ScanScheduler(ExploreConfig(look_around=False))
+    sched.note_view(np.array([0.0, 0.0]), 0.9, 0.0, np.full((30, 30), 1.2, np.float32))
+    np.testing.assert_array_equal(sched.best_unscanned_place(), [0.0, 0.0])
+    for yaw, depth, cfg in (
+        (0.0, np.zeros((30, 30), np.float32), ExploreConfig()),
+        (None, wall, ExploreConfig()),
+        (0.0, wall, ExploreConfig(closer_look_m=None)),
+    ):
+        sched = ScanScheduler(cfg)
+        sched.note_view(np.array([0.0, 0.0]), 0.9, yaw, depth)
+        np.testing.assert_array_equal(sched.best_unscanned_place(), [0.0, 0.0])
+    # Far surfaces: at most 5 m closer.
+    sched = ScanScheduler(ExploreConfig(look_around=False))
+    sched.note_view(np.array([0.0, 0.0]), 0.9, 0.0, np.full((30, 30), 12.0, np.float32))
+    np.testing.assert_allclose(sched.best_unscanned_place(), [5.0, 0.0], atol=1e-9)

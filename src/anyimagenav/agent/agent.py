@@ -202,7 +202,7 @@ class AnyImageNavAgent:
         rec.close(action, self._estimate, self.guard.calls - calls_before, self.costmap.last_plan_status, self.state)  # fmt: skip
         self._last_action = action
         self.trace.append(rec)
-        self.scans.note_view(xy, rec.gate_score)
+        self.scans.note_view(xy, rec.gate_score, yaw, obs.depth_m)
         return action
 
     def _perceive(self, obs: Observation, rec: StepRecord) -> None:

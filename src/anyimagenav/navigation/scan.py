@@ -29,6 +29,19 @@ __all__ = ["ExploreConfig", "FallbackOutcome", "FallbackStatus", "ScanScheduler"
 
 # The look-around records its place again only after moving this far.
 _SAME_PLACE_M = 0.3
+# A closer look moves a remembered place at most this far toward what its view saw.
+_MAX_CLOSER_M = 5.0
+
+
+def _centre_depth(depth_m: NDArray[np.floating]) -> float:
+    """Median valid depth of the central ninth of a depth image (0 when none is valid)."""
+    d = np.asarray(depth_m)
+    if d.ndim != 2 or d.shape[0] < 3 or d.shape[1] < 3:
+        return 0.0
+    h, w = d.shape
+    c = d[h // 3 : h - h // 3, w // 3 : w - w // 3]
+    c = c[np.isfinite(c) & (c > 0)]
+    return float(np.median(c)) if c.size else 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,6 +82,13 @@ class ExploreConfig:
     0 gives up as soon as the revisits are used."""
     coverage_spacing_m: float = 1.0
     """Spacing of the candidate places of the viewpoint coverage."""
+    closer_look_m: float | None = 1.5
+    """A goal-like place is revisited closer to what its view looked at: on the view's
+    centre ray, this far from the surface there (the median depth of the view's
+    central ninth), when that is nearer than where the agent stood. Registration of
+    a noisy frame needs the camera closer to the goal camera than exploration
+    passes: under the standard sensor noise, median inliers 42 at 0.3-0.8 m, 26 at
+    0.8-1.3 m and 16 at 1.3-2 m (12 are needed). None revisits where the agent stood."""
     no_frontier_turns: int = 12
     """With no frontier left, turn in place this many steps before giving up (STOP)."""
 
@@ -89,6 +109,8 @@ class ExploreConfig:
         check_positive("ExploreConfig", "scan_spacing_m", self.scan_spacing_m, zero_ok=True)
         check_positive("ExploreConfig", "revisit_spacing_m", self.revisit_spacing_m, zero_ok=True)
         check_positive("ExploreConfig", "coverage_spacing_m", self.coverage_spacing_m)
+        if self.closer_look_m is not None:
+            check_positive("ExploreConfig", "closer_look_m", self.closer_look_m, zero_ok=True)
         if self.max_frontier_plan_failures < 1 or self.frontier_every_steps < 1:
             raise ConfigError(
                 "ExploreConfig: max_frontier_plan_failures and frontier_every_steps must be >= 1"
@@ -158,10 +180,35 @@ class ScanScheduler:
         self._no_frontier_turns = 0
 
     # ------------------------------------------------------------------ scans
-    def note_view(self, xy: NDArray[np.float64], gate_score: float | None) -> None:
-        """Remember the gate score of the view at ``xy`` (revisits go to the best ones)."""
-        if gate_score is not None:
-            self._views.append((float(gate_score), (float(xy[0]), float(xy[1]))))
+    def note_view(
+        self,
+        xy: NDArray[np.float64],
+        gate_score: float | None,
+        yaw_rad: float | None = None,
+        depth_m: NDArray[np.floating] | None = None,
+    ) -> None:
+        """Remember the gate score of the view at ``xy`` (revisits go to the best ones).
+
+        Args:
+            xy: (2,) where the agent stands.
+            gate_score: The view's gate score (None: not scored, not remembered).
+            yaw_rad: The camera's heading; with ``depth_m``, the place remembered is
+                moved toward what the view looked at (``closer_look_m``).
+            depth_m: (H, W) the view's depth in metres (0 or non-finite: invalid).
+        """
+        if gate_score is None:
+            return
+        place = (float(xy[0]), float(xy[1]))
+        standoff = self.config.closer_look_m
+        if standoff is not None and yaw_rad is not None and depth_m is not None:
+            ahead = _centre_depth(depth_m) - standoff
+            if ahead > 0.0:
+                ahead = min(ahead, _MAX_CLOSER_M)
+                place = (
+                    place[0] + ahead * math.cos(yaw_rad),
+                    place[1] + ahead * math.sin(yaw_rad),
+                )
+        self._views.append((float(gate_score), place))
 
     def look_around(self, xy: NDArray[np.float64]) -> bool:
         """One step of a running scan: True to turn once more, False when the scan is over."""
