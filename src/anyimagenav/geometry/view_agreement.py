@@ -189,7 +189,7 @@ def _cell_index(shape: tuple[int, int], cells: int) -> NDArray[np.intp]:
 def _cell_sums(
     index: NDArray[np.intp], values: NDArray[np.float64], n_cells: int
 ) -> NDArray[np.float64]:
-    return np.bincount(index, weights=values, minlength=n_cells)
+    return np.asarray(np.bincount(index, weights=values, minlength=n_cells), np.float64)
 
 
 def _cell_nccs(
