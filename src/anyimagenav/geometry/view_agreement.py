@@ -146,27 +146,24 @@ def view_agreement(
         ConventionError / DegenerateInputError: A pose is not a rigid (4, 4) transform.
         ConfigError: ``width`` < 8, a bad ``depth_range_m``, ``cells`` or ``cell_min_energy``.
     """
-    _check_cells(cells, cell_min_energy)
-    prepared = _prepare(
+    return best_view_agreement(
         frame_rgb,
         frame_depth_m,
         frame_intrinsics,
         frame_world_from_cam,
         photo_rgb,
         photo_intrinsics,
+        photo_world_from_cam,
+        search_m=0.0,
+        search_deg=0.0,
         width=width,
         blur_sigma_px=blur_sigma_px,
         depth_range_m=depth_range_m,
         colour=colour,
-    )
-    return _score(
-        prepared,
-        as_pose("photo_world_from_cam", photo_world_from_cam),
-        blur_sigma_px=blur_sigma_px,
         highpass_sigma_px=highpass_sigma_px,
         cells=cells,
         cell_min_energy=cell_min_energy,
-    )
+    ).agreement
 
 
 def _check_cells(cells: int, cell_min_energy: float) -> None:
@@ -197,12 +194,14 @@ def _cell_nccs(
     b: NDArray[np.float64],
     sel: NDArray[np.bool_],
     cell: NDArray[np.intp],
-    n_cells: int,
+    covered: NDArray[np.float64],
     usable: NDArray[np.bool_],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """NCC of ``a`` and ``b`` and ``b``'s energy (variance) in each usable grid cell."""
+    """NCC of ``a`` and ``b`` and ``b``'s energy (variance) in each usable grid cell
+    (``covered``: the selected pixels per cell)."""
+    n_cells = covered.size
     idx, x, y = cell[sel], a[sel], b[sel]
-    n = np.maximum(_cell_sums(idx, np.ones_like(x), n_cells), 1.0)
+    n = np.maximum(covered, 1.0)
     sx, sy = _cell_sums(idx, x, n_cells), _cell_sums(idx, y, n_cells)
     vxx = np.maximum(_cell_sums(idx, x * x, n_cells) - sx * sx / n, 0.0)
     vyy = np.maximum(_cell_sums(idx, y * y, n_cells) - sy * sy / n, 0.0)
@@ -217,7 +216,7 @@ def _cell_chroma_distances(
     b: NDArray[np.float64],
     sel: NDArray[np.bool_],
     cell: NDArray[np.intp],
-    n_cells: int,
+    covered: NDArray[np.float64],
     usable: NDArray[np.bool_],
 ) -> NDArray[np.float64]:
     """Colour difference of (h, w, 3) images ``a`` and ``b`` in each usable grid cell.
@@ -227,8 +226,9 @@ def _cell_chroma_distances(
     gamma or saturation change scales what is left, so ``b``'s is scaled by the one
     gain in [0.5, 2.5] that fits ``a``'s best. The distance is the rest.
     """
+    n_cells = covered.size
     idx = cell[sel]
-    count = np.bincount(idx, minlength=n_cells)[usable].astype(np.float64)
+    count = covered[usable]
     weight = count / max(float(count.sum()), 1.0)
     dev = []
     for img in (a, b):
@@ -375,9 +375,8 @@ def _score(
     # Grid cells the frame covers at least half of.
     cell = _cell_index((th, tw), cells)
     n_cells = cells * cells
-    usable = np.bincount(cell[sel], minlength=n_cells) >= 0.5 * np.bincount(
-        cell.ravel(), minlength=n_cells
-    )
+    covered = np.bincount(cell[sel], minlength=n_cells).astype(np.float64)
+    usable = covered >= 0.5 * np.bincount(cell.ravel(), minlength=n_cells)
     wide = _blur(mask, highpass_sigma_px) if highpass_sigma_px is not None else None
     scores = []
     cell_ncc: list[NDArray[np.float64]] = []
@@ -389,14 +388,14 @@ def _score(
         # Normalised convolution: blur the masked image and the mask, divide.
         rendered = _blur(img * mask, blur_sigma_px) / np.maximum(wsum, 1e-9)
         photo = photo_blurred
-        if wide is not None and highpass_sigma_px is not None:
+        if highpass_sigma_px is not None and wide is not None:
             rendered = rendered - _blur(rendered * mask, highpass_sigma_px) / np.maximum(wide, 1e-9)
             photo = photo - _blur(photo * mask, highpass_sigma_px) / np.maximum(wide, 1e-9)
         a = rendered[sel] - rendered[sel].mean()
         b = photo[sel] - photo[sel].mean()
         denom = float(np.sqrt((a * a).sum() * (b * b).sum()))
         scores.append(float((a * b).sum() / denom) if denom > 1e-12 else 0.0)
-        cn, ce = _cell_nccs(rendered, photo, sel, cell, n_cells, usable)
+        cn, ce = _cell_nccs(rendered, photo, sel, cell, covered, usable)
         cell_ncc.append(cn)
         cell_energy.append(ce)
     ncc = float(np.mean(scores))
@@ -409,7 +408,7 @@ def _score(
     rendered_rgb = np.zeros((tw * th, 3))
     rendered_rgb[lin] = prep.rgb[winners]
     chroma = _cell_chroma_distances(
-        rendered_rgb.reshape(th, tw, 3), prep.photo_rgb, sel, cell, n_cells, usable
+        rendered_rgb.reshape(th, tw, 3), prep.photo_rgb, sel, cell, covered, usable
     )
     return ViewAgreement(ncc, coverage, worst, float(chroma.mean()) if chroma.size else 0.0)
 

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.backends.base import GeometryView
-from anyimagenav.geometry.view_agreement import best_view_agreement
+from anyimagenav.geometry.view_agreement import ViewAgreement, best_view_agreement
 from anyimagenav.localization.keyframes import KeyframeMemory
 from anyimagenav.localization.localizer import LastMeterLocalizer
 from anyimagenav.localization.verifier import GeometryVerifier, VerificationResult
@@ -120,6 +120,24 @@ def photometric_match(
     return float((a * b).sum())
 
 
+def _photometric_failure(a: ViewAgreement, ap: ApproachConfig) -> str | None:
+    """Why the re-rendered frame does not match the goal photo (None: it does)."""
+    if a.ncc < ap.photometric_min_ncc:
+        return f"matches the goal photo with NCC {a.ncc:.2f} < {ap.photometric_min_ncc}"
+    if a.worst_cell_ncc < ap.photometric_min_cell_ncc:
+        return (
+            f"matches the goal photo overall (NCC {a.ncc:.2f}) but not in one of its "
+            f"structured parts (NCC {a.worst_cell_ncc:.2f} < {ap.photometric_min_cell_ncc})"
+        )
+    limit = ap.photometric_max_chroma
+    if limit is not None and a.chroma_distance > limit:
+        return (
+            f"matches the goal photo in grey (NCC {a.ncc:.2f}) but not in colour "
+            f"(chromaticity distance {a.chroma_distance:.3f} > {limit})"
+        )
+    return None
+
+
 class ArrivalCheck:
     """Photometric and geometric confirmation before STOP.
 
@@ -191,8 +209,7 @@ class ArrivalCheck:
             current, frames = memory.frames[-1], memory.short().frames
         else:
             current, frames = memory[-1], tuple(memory)
-        ncc = coverage = cell_ncc = chroma = None
-        max_chroma = ap.photometric_max_chroma
+        ncc = coverage = cell_ncc = None
         if (
             self.photometric
             and ap.photometric_min_ncc > -1.0
@@ -210,54 +227,28 @@ class ArrivalCheck:
                 search_m=ap.photometric_search_m,
                 search_deg=ap.photometric_search_deg,
                 min_coverage=ap.photometric_min_coverage,
-                good_ncc=ap.photometric_min_ncc,
-                accept=lambda a: (
-                    a.worst_cell_ncc >= ap.photometric_min_cell_ncc
-                    and (max_chroma is None or a.chroma_distance <= max_chroma)
-                ),
+                accept=lambda a: _photometric_failure(a, ap) is None,
             ).agreement
             coverage = agreement.coverage
             if coverage >= ap.photometric_min_coverage:
-                ncc = agreement.ncc
-                cell_ncc = agreement.worst_cell_ncc
-                chroma = agreement.chroma_distance
-        if ncc is not None and ncc < ap.photometric_min_ncc:
-            return self._reject(
-                target_xy,
-                f"the view here, re-rendered from the estimated goal camera, matches the goal "
-                f"photo with NCC {ncc:.2f} < {ap.photometric_min_ncc}",
-                ncc=ncc,
-                coverage=coverage,
-                cell_ncc=cell_ncc,
-            )
-        if cell_ncc is not None and cell_ncc < ap.photometric_min_cell_ncc:
-            return self._reject(
-                target_xy,
-                f"the view here, re-rendered from the estimated goal camera, matches the goal "
-                f"photo overall (NCC {ncc:.2f}) but not in one of its structured parts "
-                f"(NCC {cell_ncc:.2f} < {ap.photometric_min_cell_ncc})",
-                ncc=ncc,
-                coverage=coverage,
-                cell_ncc=cell_ncc,
-            )
-        if chroma is not None and max_chroma is not None and chroma > max_chroma:
-            return self._reject(
-                target_xy,
-                f"the view here, re-rendered from the estimated goal camera, matches the goal "
-                f"photo in grey (NCC {ncc:.2f}) but not in colour (chromaticity distance "
-                f"{chroma:.3f} > {max_chroma})",
-                ncc=ncc,
-                coverage=coverage,
-                cell_ncc=cell_ncc,
-            )
-        if ncc is not None:
-            notes.append(
-                Event(
-                    EventKind.ARRIVAL_VIEW_MATCHED,
-                    f"arrival view matches the goal photo (NCC {ncc:.2f}, worst part "
-                    f"{cell_ncc:.2f}, colour distance {chroma:.3f}, coverage {coverage:.2f})",
+                ncc, cell_ncc = agreement.ncc, agreement.worst_cell_ncc
+                why = _photometric_failure(agreement, ap)
+                if why is not None:
+                    return self._reject(
+                        target_xy,
+                        f"the view here, re-rendered from the estimated goal camera, {why}",
+                        ncc=ncc,
+                        coverage=coverage,
+                        cell_ncc=cell_ncc,
+                    )
+                notes.append(
+                    Event(
+                        EventKind.ARRIVAL_VIEW_MATCHED,
+                        f"arrival view matches the goal photo (NCC {ncc:.2f}, worst part "
+                        f"{cell_ncc:.2f}, colour distance {agreement.chroma_distance:.3f}, "
+                        f"coverage {coverage:.2f})",
+                    )
                 )
-            )
         # The photometric check costs no backend call and runs on every arrival; the
         # geometric one is limited to max_confirmations per episode and by the budget.
         if self.checks >= ap.max_confirmations or self.guard.exhausted:
