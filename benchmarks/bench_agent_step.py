@@ -3,10 +3,13 @@
 Runs :class:`anyimagenav.agent.AnyImageNavAgent` with the default CPU preset
 (``weightfree``: hand-crafted features, SIFT + PnP geometry, verification every
 second step) and continuous actions on seeded episodes of both tasks (ImageNav
-and Instance ImageNav) in ``ProceduralScene(seed=11)`` at 256 x 256, one BLAS
-thread, and times, in the same run:
+and Instance ImageNav) in ``ProceduralScene(seed=11)`` at 256 x 256 on one
+core (one BLAS thread, one OpenCV thread unless ``--opencv-threads`` says
+otherwise, one ray-casting thread), and times, in the same run:
 
-* the agent's ``act`` per step (everything the agent computes),
+* the agent's ``act`` per step (everything the agent computes), as wall-clock
+  time and as the process's CPU time (``agent_step_cpu_mean_ms``, less
+  disturbed by other processes on a shared machine),
 * the simulator's render per step (the yardstick: ``step_to_render_ratio`` is
   agent compute per step over render per step, so the figure survives a slower
   or busier machine),
@@ -126,10 +129,17 @@ def _pct(values: list[float], q: float) -> float:
 
 
 def run(
-    episodes_per_task: int, max_steps: int, scene_seed: int, episode_seed: int
+    episodes_per_task: int,
+    max_steps: int,
+    scene_seed: int,
+    episode_seed: int,
+    opencv_threads: int = 1,
 ) -> dict[str, Any]:
     """Run the episodes and return the figures (see the module docstring)."""
+    import cv2
     import numpy as np
+
+    cv2.setNumThreads(opencv_threads)
 
     from anyimagenav.actions import DiscreteAction
     from anyimagenav.agent import AnyImageNavAgent
@@ -175,6 +185,7 @@ def run(
     kinds = _by_kind(agent)
 
     step_ms: list[float] = []
+    cpu_ms: list[float] = []
     records: list[dict[str, Any]] = []
     for task_name in ("imagenav", "instance_imagenav"):
         eps = generate_episodes(
@@ -192,9 +203,10 @@ def run(
             steps, stopped, ep_ms = 0, False, []
             geo_before = len(clock.calls["geometry"])
             while steps < max_steps:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 action = agent.act(obs)
                 ep_ms.append(1e3 * (time.perf_counter() - t0))
+                cpu_ms.append(1e3 * (time.process_time() - c0))
                 steps += 1
                 if action is DiscreteAction.STOP:
                     stopped = True
@@ -230,6 +242,8 @@ def run(
         "agent_step_median_ms": statistics.median(step_ms),
         "agent_step_p90_ms": _pct(step_ms, 0.9),
         "agent_step_mean_ms": statistics.fmean(step_ms),
+        "agent_step_cpu_mean_ms": statistics.fmean(cpu_ms),
+        "opencv_threads": opencv_threads,
         "render_median_ms": statistics.median(render_ms),
         "step_to_render_ratio": statistics.fmean(step_ms) / statistics.fmean(render_ms),
         "geometry_call_median_ms": statistics.median(geo_ms) if geo_ms else math.nan,
@@ -257,6 +271,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-steps", type=int, default=200)
     p.add_argument("--scene-seed", type=int, default=11)
     p.add_argument("--episode-seed", type=int, default=0)
+    p.add_argument(
+        "--opencv-threads",
+        type=int,
+        default=1,
+        help="OpenCV threads (default 1: the one-core figure; -1: OpenCV's default, all cores)",
+    )
     p.add_argument("--profile", action="store_true", help="print the top cProfile entries")
     args = p.parse_args(argv)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -265,7 +285,9 @@ def main(argv: list[str] | None = None) -> int:
     prof = cProfile.Profile() if args.profile else None
     if prof is not None:
         prof.enable()
-    res = run(args.episodes, args.max_steps, args.scene_seed, args.episode_seed)
+    res = run(
+        args.episodes, args.max_steps, args.scene_seed, args.episode_seed, args.opencv_threads
+    )
     if prof is not None:
         prof.disable()
         pstats.Stats(prof).sort_stats("tottime").print_stats(30)

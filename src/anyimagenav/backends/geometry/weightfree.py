@@ -584,12 +584,16 @@ class WeightFreeGeometry:
         best = np.argmax(sim, axis=1)
         rows = np.arange(sim.shape[0])
         s1 = sim[rows, best]
-        top2 = np.partition(sim, sim.shape[1] - 2, axis=1)[:, -2]
+        back = np.argmax(sim, axis=0) if self.config.mutual else None
+        # The second-best similarity: mask each row's best and take the maximum (two
+        # linear passes; the same value np.partition gives, ties included).
+        sim[rows, best] = -np.inf
+        top2 = sim.max(axis=1)
         d1 = np.sqrt(np.maximum(2.0 - 2.0 * s1, 0.0))
         d2 = np.sqrt(np.maximum(2.0 - 2.0 * top2, 0.0))
         keep = d1 < self.config.ratio * d2
-        if self.config.mutual:
-            keep &= np.argmax(sim, axis=0)[best] == rows
+        if back is not None:
+            keep &= back[best] == rows
         return rows[keep], best[keep], s1[keep]
 
     def _lift(
