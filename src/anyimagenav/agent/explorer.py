@@ -163,7 +163,11 @@ class Explorer:
         spec = occupancy.spec
         traversable = occupancy.traversable & ~obstacles
         dist = planner.distance_from(
-            obstacles, spec, xy, max_distance_m=self.config.explore.max_frontier_distance_m
+            obstacles,
+            spec,
+            xy,
+            max_distance_m=self.config.explore.max_frontier_distance_m,
+            region=occupancy.explored,
         )
         rel = self.relevance.values_on(spec) if self.relevance.has_grid else None
         fronts = extract_frontiers(

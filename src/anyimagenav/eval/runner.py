@@ -57,6 +57,8 @@ WORKER_ENV: dict[str, str] = {
     "MKL_NUM_THREADS": "1",
     "NUMEXPR_NUM_THREADS": "1",
     "VECLIB_MAXIMUM_THREADS": "1",
+    # OpenCV's own thread pool (SIFT, PnP, resizing) reads this when cv2 is imported.
+    "OPENCV_FOR_THREADS_NUM": "1",
     # Same string hashing in every worker.
     "PYTHONHASHSEED": "0",
     # The built-in simulator's ray casting: one thread per worker too.
