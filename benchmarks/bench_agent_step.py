@@ -78,7 +78,23 @@ class TimedGeometry:
     def __init__(self, inner: Any, clock: StageClock) -> None:
         self.inner = inner
         self.name = inner.name
-        self.infer = clock.wrap("geometry", inner.infer)
+        # The cascade decides its gate by the backend's cost: pass the declaration on.
+        self.cheap_calls = bool(getattr(inner, "cheap_calls", False))
+        self.parts: dict[str, list[float]] = {}
+        """Per call, the backend's own ``extras["timing_ms"]`` parts (weight-free: SIFT
+        features, matching, PnP, photometric check), where it reports them."""
+        timed = clock.wrap("geometry", inner.infer)
+
+        def infer(*args: Any, **kwargs: Any) -> Any:
+            pred = timed(*args, **kwargs)
+            timing = getattr(pred, "extras", {}).get("timing_ms")
+            if isinstance(timing, dict):
+                for part, ms in timing.items():
+                    if part != "total":
+                        self.parts.setdefault(part, []).append(float(ms))
+            return pred
+
+        self.infer = infer
 
 
 class TimedFeatures:
@@ -134,6 +150,7 @@ def run(
     scene_seed: int,
     episode_seed: int,
     opencv_threads: int = 1,
+    config_spec: str = "weightfree",
 ) -> dict[str, Any]:
     """Run the episodes and return the figures (see the module docstring)."""
     import cv2
@@ -150,7 +167,7 @@ def run(
     from anyimagenav.geometry.transforms import camera_yaw_pitch
     from anyimagenav.sim import MeshSimulator, ProceduralScene, generate_episodes
 
-    config = resolve_config("weightfree")
+    config = resolve_config(config_spec)
     config["task"] = {"action_space": "continuous", "max_steps": max_steps}
     agent_cfg, sim_cfg, task = build_configs(config)
     scene = ProceduralScene(seed=scene_seed)
@@ -257,6 +274,11 @@ def run(
         out[f"per_step_{s}_ms"] = 1e3 * clock.totals[s] / max(n_steps, 1)
     out["records"] = records
     out["_calls"] = {s: len(clock.calls[s]) for s in STAGES}
+    for part, ms in sorted(geometry.parts.items()):
+        # A part missing from some calls (e.g. no PnP after too few matches) counts 0 there.
+        full = ms + [0.0] * max(0, len(geo_ms) - len(ms))
+        out[f"call_{part}_median_ms"] = statistics.median(full)
+        out[f"call_{part}_mean_ms"] = statistics.fmean(full)
     for kind, ms in sorted(kinds.items()):
         out[f"calls_{kind}"] = len(ms)
         out[f"call_{kind}_median_ms"] = statistics.median(ms)
@@ -277,6 +299,11 @@ def main(argv: list[str] | None = None) -> int:
         default=1,
         help="OpenCV threads (default 1: the one-core figure; -1: OpenCV's default, all cores)",
     )
+    p.add_argument(
+        "--config",
+        default="weightfree",
+        help="preset name or inline JSON of the agent (default: the weightfree preset)",
+    )
     p.add_argument("--profile", action="store_true", help="print the top cProfile entries")
     args = p.parse_args(argv)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -286,7 +313,12 @@ def main(argv: list[str] | None = None) -> int:
     if prof is not None:
         prof.enable()
     res = run(
-        args.episodes, args.max_steps, args.scene_seed, args.episode_seed, args.opencv_threads
+        args.episodes,
+        args.max_steps,
+        args.scene_seed,
+        args.episode_seed,
+        args.opencv_threads,
+        args.config,
     )
     if prof is not None:
         prof.disable()
@@ -313,6 +345,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n{'call kind':<10} {'calls':>6} {'median ms':>10}")
         for kind in kinds:
             print(f"{kind:<10} {res[f'calls_{kind}']:6d} {res[f'call_{kind}_median_ms']:10.1f}")
+    parts = sorted(
+        k.removeprefix("call_").removesuffix("_mean_ms")
+        for k in res
+        if k.startswith("call_") and k.endswith("_mean_ms")
+    )
+    if parts:
+        print(f"\n{'call part':<12} {'median ms':>10} {'mean ms':>8}")
+        for part in parts:
+            print(
+                f"{part:<12} {res[f'call_{part}_median_ms']:10.1f} "
+                f"{res[f'call_{part}_mean_ms']:8.1f}"
+            )
     print(
         f"\nagent step median {res['agent_step_median_ms']:.1f} ms (p90 "
         f"{res['agent_step_p90_ms']:.1f}), render median {res['render_median_ms']:.1f} ms, "
