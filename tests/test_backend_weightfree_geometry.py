@@ -14,6 +14,7 @@ from anyimagenav.backends.geometry import _pnp
 from anyimagenav.backends.geometry.weightfree import (
     WeightFreeGeometry,
     WeightFreeGeometryConfig,
+    _Features,
     estimate_noise_grey,
 )
 from anyimagenav.errors import BackendError, ConfigError, ShapeError
@@ -747,3 +748,36 @@ def test_goal_is_smoothed_like_noisy_keyframes(room: SyntheticRoom) -> None:
     assert pose_error(pred.world_from_cam[-1], case.world_from_cam[-1])[0] <= 0.03
     off = WeightFreeGeometry(match_goal_blur=False)
     assert off._features(case.views[-1].rgb).blur_px == 0.0  # the clean goal alone: untouched
+
+
+def _reference_matches(a: np.ndarray, b: np.ndarray, ratio: float) -> tuple[np.ndarray, ...]:
+    """Ratio test with np.partition and mutual nearest neighbours (the textbook form)."""
+    cv2 = pytest.importorskip("cv2")
+    sim = cv2.gemm(a, b, 1.0, None, 0.0, flags=cv2.GEMM_2_T)  # the backend's product
+    best = np.argmax(sim, axis=1)
+    rows = np.arange(sim.shape[0])
+    s1 = sim[rows, best]
+    top2 = np.partition(sim, sim.shape[1] - 2, axis=1)[:, -2]
+    d1 = np.sqrt(np.maximum(2.0 - 2.0 * s1, 0.0))
+    d2 = np.sqrt(np.maximum(2.0 - 2.0 * top2, 0.0))
+    keep = (d1 < ratio * d2) & (np.argmax(sim, axis=0)[best] == rows)
+    return rows[keep], best[keep], s1[keep]
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), n_a=st.integers(2, 60), n_b=st.integers(2, 60))
+def test_matching_equals_the_partition_ratio_test(seed: int, n_a: int, n_b: int) -> None:
+    rng = np.random.default_rng(seed)
+    b = rng.random((n_b, 128)).astype(np.float32)
+    b[-1] = b[0]  # a tie: both of its nearest neighbours are equally near
+    near = b[: n_a // 2] + 0.01 * rng.random((min(n_a // 2, n_b), 128))
+    a = np.concatenate([near, rng.random((n_a - near.shape[0], 128))])
+    a = (a / np.linalg.norm(a, axis=1, keepdims=True)).astype(np.float32)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    backend = WeightFreeGeometry()
+    fa = _Features(np.zeros((n_a, 2)), a)
+    fb = _Features(np.zeros((n_b, 2)), b)
+    got = backend._match_uncached(fa, fb)
+    want = _reference_matches(a, b, backend.config.ratio)
+    assert [x.tolist() for x in got[:2]] == [x.tolist() for x in want[:2]]
+    np.testing.assert_allclose(got[2], want[2], rtol=1e-5)
