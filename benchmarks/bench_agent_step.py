@@ -274,6 +274,7 @@ def run(
         out[f"per_step_{s}_ms"] = 1e3 * clock.totals[s] / max(n_steps, 1)
     out["records"] = records
     out["_calls"] = {s: len(clock.calls[s]) for s in STAGES}
+    out["_parts"] = sorted(geometry.parts)
     for part, ms in sorted(geometry.parts.items()):
         # A part missing from some calls (e.g. no PnP after too few matches) counts 0 there.
         full = ms + [0.0] * max(0, len(geo_ms) - len(ms))
@@ -345,11 +346,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n{'call kind':<10} {'calls':>6} {'median ms':>10}")
         for kind in kinds:
             print(f"{kind:<10} {res[f'calls_{kind}']:6d} {res[f'call_{kind}_median_ms']:10.1f}")
-    parts = sorted(
-        k.removeprefix("call_").removesuffix("_mean_ms")
-        for k in res
-        if k.startswith("call_") and k.endswith("_mean_ms")
-    )
+    parts = res.pop("_parts")
     if parts:
         print(f"\n{'call part':<12} {'median ms':>10} {'mean ms':>8}")
         for part in parts:
