@@ -30,6 +30,7 @@ from anyimagenav.agent import (
 from anyimagenav.backends.base import FeatureMap, GeometryView, MultiViewPrediction
 from anyimagenav.errors import ConfigError, ShapeError
 from anyimagenav.geometry import look_at, yaw_of
+from anyimagenav.localization.denoise import FrameDenoiserConfig
 from anyimagenav.mapping import OccupancyMapConfig
 from anyimagenav.navigation import ApproachConfig, EventKind
 from anyimagenav.types import CameraIntrinsics, Observation
@@ -197,6 +198,8 @@ def make_agent(geom: FakeGeometry, mode: str = "continuous", **over: object) -> 
         occupancy=OccupancyMapConfig(initial_size_m=8.0, grow_chunk_m=2.0),
         target=over.pop("target", TargetPlacementConfig()),  # type: ignore[arg-type]
         approach=over.pop("approach", ApproachConfig()),  # type: ignore[arg-type]
+        # The fake world's images are tokens the fakes compare exactly, not camera images.
+        denoise=FrameDenoiserConfig(enabled=False),
     )
     agent = AnyImageNavAgent(cfg, feature_backend=FakeFeatures(), geometry_backend=geom)
     agent.reset(goal_rgb(), K)

@@ -93,7 +93,7 @@ class AnyImageNavAgent:
         self.occupancy, self.explorer, self.motion = p.occupancy, p.explorer, p.motion
         self.guard, self.cascade, self.costmap = p.guard, p.cascade, p.costmap
         self.approach, self.arrival, self.stuck = p.approach, p.arrival, p.stuck
-        self.scans = p.scans
+        self.scans, self.denoiser = p.scans, p.denoiser
         self._modes: dict[NavState, _Mode] = {
             NavState.LOOK_AROUND: self._look_around,
             NavState.EXPLORE: lambda xy, yaw, rec: None,
@@ -121,7 +121,7 @@ class AnyImageNavAgent:
         self._reset_state()
 
     def _reset_state(self) -> None:
-        for part in (self.memory, self.occupancy, self.refiner, self.explorer, self.guard):
+        for part in (self.memory, self.denoiser, self.occupancy, self.refiner, self.explorer, self.guard):  # fmt: skip
             part.reset()
         for step in (self.cascade, self.costmap, self.approach, self.arrival, self.stuck):
             step.reset()
@@ -206,7 +206,11 @@ class AnyImageNavAgent:
         return action
 
     def _perceive(self, obs: Observation, rec: StepRecord) -> None:
-        self.memory.add(obs)
+        # The keyframes (registration, arrival checks) get the multi-frame denoised
+        # frame; the maps the raw one.
+        denoised = self.denoiser.process(obs)
+        rec.denoise_frames = denoised.frames_used
+        self.memory.add(denoised.observation)
         self.occupancy.update(obs)
         try:
             rec.s_rel, rec.gate_score, gate_open = self.explorer.perceive(

@@ -14,6 +14,7 @@ from anyimagenav.agent.config import AgentConfig
 from anyimagenav.agent.explorer import Explorer
 from anyimagenav.backends.base import FeatureBackend, GeometryBackend
 from anyimagenav.localization import GeometryVerifier, KeyframeMemory, LastMeterLocalizer
+from anyimagenav.localization.denoise import FrameDenoiser
 from anyimagenav.localization.refiner import PoseRefiner
 from anyimagenav.mapping.occupancy import OccupancyMap
 from anyimagenav.navigation import (
@@ -44,6 +45,7 @@ class AgentParts:
     planner: SafeFMMPlanner
     local_planner: SafeFMMPlanner | FMMPlanner
     memory: KeyframeMemory
+    denoiser: FrameDenoiser
     occupancy: OccupancyMap
     explorer: Explorer
     motion: MotionAdapter
@@ -104,6 +106,7 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
         local_planner=local_planner,
         # The long window is judged by the thresholds of the aligner that will align it.
         memory=KeyframeMemory(cfg.keyframes, alignment=localizer.aligner.config),
+        denoiser=FrameDenoiser(cfg.denoise),
         occupancy=occupancy,
         explorer=Explorer(cfg),
         motion=motion,

@@ -14,6 +14,7 @@ from typing import Any, Literal
 
 from anyimagenav.errors import ConfigError
 from anyimagenav.exploration.scorer import FrontierScorerConfig
+from anyimagenav.localization.denoise import FrameDenoiserConfig
 from anyimagenav.localization.keyframes import KeyframeMemoryConfig
 from anyimagenav.localization.localizer import LastMeterLocalizerConfig
 from anyimagenav.localization.refiner import PoseRefinerConfig
@@ -71,6 +72,8 @@ class AgentConfig:
     """Action space (discrete by default, as the paper's Habitat setting)."""
     keyframes: KeyframeMemoryConfig = field(default_factory=KeyframeMemoryConfig)
     """Short (m = 4) and long windows."""
+    denoise: FrameDenoiserConfig = field(default_factory=FrameDenoiserConfig)
+    """Multi-frame denoising of the keyframes (noisy cameras only; clean frames pass)."""
     verifier: GeometryVerifierConfig = field(default_factory=GeometryVerifierConfig)
     """Eq. 7-8 weights and tau."""
     localizer: LastMeterLocalizerConfig = field(default_factory=LastMeterLocalizerConfig)

@@ -61,6 +61,8 @@ class StepRecord:
     """Agent (camera) position from the observation's pose."""
     agent_yaw_rad: float = 0.0
     """Agent (camera) yaw."""
+    denoise_frames: int = 0
+    """Previous frames averaged into this step's keyframe (0: the raw frame was kept)."""
     s_rel: float | None = None
     """Semantic proximity score S_rel(t) (None if the relevance step failed)."""
     gate_score: float | None = None

@@ -81,6 +81,7 @@ from anyimagenav.backends.geometry._pnp import (
     transform_points_blas_free,
 )
 from anyimagenav.errors import BackendError, ConfigError, ShapeError
+from anyimagenav.geometry.image_noise import estimate_noise_grey
 from anyimagenav.geometry.transforms import invert_se3
 from anyimagenav.types import CameraIntrinsics
 
@@ -268,22 +269,6 @@ class WeightFreeGeometryConfig:
             raise ConfigError(
                 f"ransac_method must be one of {RANSAC_METHODS}, got {self.ransac_method!r}"
             )
-
-
-_LAPLACE_DIFF = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
-
-
-def estimate_noise_grey(cv2: Any, grey: NDArray[np.uint8]) -> float:
-    """Std of additive white noise in a grey image, grey levels (Immerkaer 1996).
-
-    The mean absolute response to the difference of two Laplacians, times
-    sqrt(pi / 2) / 6, over the interior pixels. Texture adds to it (clean
-    renders give 1.5-4), so compare it with a threshold well above that.
-    """
-    if grey.shape[0] < 3 or grey.shape[1] < 3:
-        return 0.0
-    r = cv2.filter2D(grey.astype(np.float32), -1, _LAPLACE_DIFF)[1:-1, 1:-1]
-    return float(math.sqrt(math.pi / 2.0) * np.abs(r).mean() / 6.0)
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -1,0 +1,244 @@
+"""Multi-frame denoising of posed RGB-D frames: the previous frames, warped and averaged.
+
+A noisy camera's frames carry independent noise, while the scene stays put. Each
+frame knows its depth and its (odometry) pose, so the pixels of the previous frames
+can be brought into the newest one: lift the newest frame's pixels with its depth,
+move them into a previous camera, sample that frame's colour there. Where the
+sample is consistent (inside the image, in front of the camera, and the previous
+frame's own depth there agrees, i.e. not occluded), it is averaged in. With ``n``
+frames agreeing, white noise falls by ``sqrt(n)`` and, unlike spatial smoothing,
+the texture that registration needs stays sharp.
+
+Odometry between consecutive frames is good to about 1 % of the motion, which at a
+few hundred pixels of focal length is still a pixel or so of misalignment after a
+turn; each warped frame is therefore re-aligned to the newest by the sub-pixel image
+shift that phase correlation finds (a small rotation moves the image almost
+rigidly), and rejected when the correlation is weak. Each warped frame's brightness
+is matched to the newest frame's (auto exposure changes from frame to frame).
+
+The filter is noise-adaptive: frames whose estimated noise (Immerkaer's estimator,
+:func:`~anyimagenav.geometry.image_noise.estimate_noise_grey`) is at most
+``noise_threshold_grey`` pass unchanged, so a clean camera's frames, and everything
+computed from them, stay exactly as they were.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from anyimagenav._optional import require
+from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav.geometry.image_noise import estimate_noise_grey
+from anyimagenav.geometry.transforms import invert_se3
+from anyimagenav.types import Observation
+
+__all__ = ["DenoiseOutcome", "FrameDenoiser", "FrameDenoiserConfig"]
+
+_ALIGN_BLUR_PX = 1.5
+"""Gaussian sigma (pixels) applied to both images before phase correlation."""
+
+
+@dataclass(frozen=True, slots=True)
+class FrameDenoiserConfig:
+    """Options of :class:`FrameDenoiser`."""
+
+    enabled: bool = True
+    """Off: every frame passes unchanged."""
+    previous_frames: int = 3
+    """How many previous frames are warped into the newest (noise std falls by up to
+    ``sqrt(previous_frames + 1)``)."""
+    noise_threshold_grey: float = 6.0
+    """Frames whose estimated noise (grey levels, 0-255) is at most this pass unchanged.
+    Clean renders estimate 1.5-4 (texture); habitat-like Gaussian RGB noise (0.1 of the
+    range) about 17. The weight-free backend smooths above the same level."""
+    depth_tolerance: float = 0.05
+    """A warped pixel is used when the previous frame's depth there is within this
+    fraction of the predicted depth (otherwise it is occluded or a depth edge)."""
+    min_overlap: float = 0.3
+    """A previous frame is skipped when fewer than this fraction of the newest frame's
+    pixels land on consistent pixels of it."""
+    align_shift: bool = True
+    """Re-align each warped frame to the newest by phase correlation (sub-pixel shift)."""
+    max_shift_px: float = 3.0
+    """Larger corrections than this are taken as a failed alignment: the frame is skipped."""
+    min_phase_response: float = 0.05
+    """Phase-correlation peaks weaker than this are taken as a failed alignment."""
+
+    def __post_init__(self) -> None:
+        if self.previous_frames < 0:
+            raise ConfigError(
+                f"FrameDenoiserConfig.previous_frames must be >= 0, got {self.previous_frames}"
+            )
+        if not self.noise_threshold_grey >= 0:
+            raise ConfigError("FrameDenoiserConfig.noise_threshold_grey must be >= 0")
+        if not 0 < self.depth_tolerance < 1:
+            raise ConfigError("FrameDenoiserConfig.depth_tolerance must be in (0, 1)")
+        if not 0 <= self.min_overlap <= 1:
+            raise ConfigError("FrameDenoiserConfig.min_overlap must be in [0, 1]")
+        if not self.max_shift_px > 0 or not self.min_phase_response >= 0:
+            raise ConfigError(
+                "FrameDenoiserConfig needs max_shift_px > 0 and min_phase_response >= 0"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class DenoiseOutcome:
+    """What :meth:`FrameDenoiser.process` did to one frame."""
+
+    observation: Observation
+    """The frame to use downstream: the input itself when nothing was averaged, else a
+    copy with the averaged ``rgb`` (depth, pose and the rest unchanged)."""
+    noise_grey: float
+    """The input frame's estimated noise (grey levels); 0 when the filter is off."""
+    frames_used: int
+    """Previous frames averaged in (0: the frame passed unchanged)."""
+    mean_samples: float
+    """Mean number of samples per pixel, the newest frame included (1 when unchanged)."""
+    skipped: tuple[str, ...] = ()
+    """Why previous frames were left out (one entry per skipped frame)."""
+
+
+class FrameDenoiser:
+    """Averages each new frame with its warped predecessors (see the module docstring).
+
+    Stateful: it keeps the last ``previous_frames`` *input* frames (never its own
+    outputs, so errors do not compound). Call :meth:`reset` at the start of an episode.
+
+    Args:
+        config: Options; defaults to :class:`FrameDenoiserConfig`.
+    """
+
+    def __init__(self, config: FrameDenoiserConfig | None = None) -> None:
+        self.config = config if config is not None else FrameDenoiserConfig()
+        self._previous: deque[Observation] = deque(maxlen=max(1, self.config.previous_frames))
+        self._cv2: Any = None
+
+    def reset(self) -> None:
+        """Forget the previous frames."""
+        self._previous.clear()
+
+    def process(self, observation: Observation) -> DenoiseOutcome:
+        """Denoise ``observation`` with the stored frames, then store it.
+
+        Args:
+            observation: The newest frame (its pose in the same frame as the stored ones).
+
+        Returns:
+            The outcome; ``outcome.observation`` is ``observation`` itself when the frame
+            is clean, the filter is off, or no previous frame could be used.
+
+        Raises:
+            ShapeError: ``observation`` is not an :class:`~anyimagenav.types.Observation`.
+        """
+        if not isinstance(observation, Observation):
+            raise ShapeError("observation", "an Observation", type(observation).__name__)
+        cfg = self.config
+        if not cfg.enabled or cfg.previous_frames == 0:
+            return DenoiseOutcome(observation, 0.0, 0, 1.0)
+        if self._cv2 is None:
+            self._cv2 = require("cv2", extra="core", purpose="multi-frame denoising")
+        cv2 = self._cv2
+        grey = cv2.cvtColor(np.ascontiguousarray(observation.rgb), cv2.COLOR_RGB2GRAY)
+        noise = estimate_noise_grey(cv2, grey)
+        previous = list(self._previous)[::-1]  # newest first
+        self._previous.append(observation)
+        if noise <= cfg.noise_threshold_grey or not previous:
+            return DenoiseOutcome(observation, noise, 0, 1.0)
+        target = observation.rgb.astype(np.float32)
+        acc = target.copy()
+        count = np.ones(target.shape[:2], np.float32)
+        skipped: list[str] = []
+        used = 0
+        for prev in previous:
+            warped, valid, why = self._warp(prev, observation, grey)
+            if warped is None:
+                skipped.append(f"step {prev.step}: {why}")
+                continue
+            acc += warped * valid[..., None]
+            count += valid
+            used += 1
+        if used == 0:
+            return DenoiseOutcome(observation, noise, 0, 1.0, tuple(skipped))
+        rgb = np.clip(np.rint(acc / count[..., None]), 0, 255).astype(np.uint8)
+        out = replace(observation, rgb=rgb)
+        return DenoiseOutcome(out, noise, used, float(count.mean()), tuple(skipped))
+
+    # -- internals -----------------------------------------------------------------------
+
+    def _warp(
+        self, prev: Observation, cur: Observation, cur_grey: NDArray[np.uint8]
+    ) -> tuple[NDArray[np.float32] | None, NDArray[np.float32], str]:
+        """``prev``'s colours at ``cur``'s pixels, the consistency mask, or why not."""
+        cfg = self.config
+        cv2 = self._cv2
+        h, w = cur.depth_m.shape
+        ph, pw = prev.depth_m.shape
+        none = np.zeros((h, w), np.float32)
+        k, kp = cur.intrinsics, prev.intrinsics
+        z = cur.depth_m.astype(np.float64)
+        u = np.arange(w, dtype=np.float64) + 0.5
+        v = np.arange(h, dtype=np.float64) + 0.5
+        x = (u[None, :] - k.cx) / k.fx * z
+        y = (v[:, None] - k.cy) / k.fy * z
+        rel = invert_se3(prev.world_from_cam) @ cur.world_from_cam  # prev_from_cur
+        r, t = rel[:3, :3], rel[:3, 3]
+        xs = r[0, 0] * x + r[0, 1] * y + r[0, 2] * z + t[0]
+        ys = r[1, 0] * x + r[1, 1] * y + r[1, 2] * z + t[1]
+        zs = r[2, 0] * x + r[2, 1] * y + r[2, 2] * z + t[2]
+        front = (z > 0) & (zs > 1e-3)
+        zs_safe = np.where(front, zs, 1.0)
+        us = kp.fx * xs / zs_safe + kp.cx  # continuous pixel coordinates in prev
+        vs = kp.fy * ys / zs_safe + kp.cy
+        inside = front & (us >= 0.5) & (us <= pw - 0.5) & (vs >= 0.5) & (vs <= ph - 0.5)
+        if inside.mean() < cfg.min_overlap:
+            return None, none, "too little overlap"
+        # OpenCV samples with pixel centres at integers.
+        map_x = np.where(inside, us - 0.5, -1.0).astype(np.float32)
+        map_y = np.where(inside, vs - 0.5, -1.0).astype(np.float32)
+        prev_depth = cv2.remap(
+            prev.depth_m, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT
+        )
+        consistent = inside & (np.abs(prev_depth - zs) <= cfg.depth_tolerance * zs)
+        if consistent.mean() < cfg.min_overlap:
+            return None, none, "too few consistent pixels (occlusion or depth noise)"
+        prev_rgb = np.ascontiguousarray(prev.rgb)
+        warped = cv2.remap(
+            prev_rgb, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        ).astype(np.float32)
+        mask = consistent.astype(np.float32)
+        if cfg.align_shift:
+            warped_grey = cv2.cvtColor(np.clip(warped, 0, 255).astype(np.uint8), cv2.COLOR_RGB2GRAY)
+            # Whole images (a shared mask would pull the peak to zero shift), lightly
+            # smoothed: the frames' noise is independent, their structure is not.
+            a = cv2.GaussianBlur(cur_grey.astype(np.float32), (0, 0), _ALIGN_BLUR_PX)
+            b = cv2.GaussianBlur(warped_grey.astype(np.float32), (0, 0), _ALIGN_BLUR_PX)
+            window = cv2.createHanningWindow((w, h), cv2.CV_32F)
+            (dx, dy), response = cv2.phaseCorrelate(b, a, window)
+            if not np.isfinite(response) or response < cfg.min_phase_response:
+                return None, none, f"weak alignment (phase response {response:.3f})"
+            if np.hypot(dx, dy) > cfg.max_shift_px:
+                return None, none, f"alignment shift {np.hypot(dx, dy):.1f} px too large"
+            if dx != 0.0 or dy != 0.0:
+                shift = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy]], np.float32)
+                warped = cv2.warpAffine(
+                    warped, shift, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+                )
+                mask = cv2.warpAffine(
+                    mask, shift, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT
+                )
+        sel = mask > 0.5
+        if sel.mean() < cfg.min_overlap:
+            return None, none, "too little overlap after alignment"
+        # Brightness: match the warped frame's per-channel mean to the newest frame's.
+        cur_f = cur.rgb.astype(np.float32)
+        for c in range(3):
+            m_prev = float(warped[..., c][sel].mean())
+            m_cur = float(cur_f[..., c][sel].mean())
+            if m_prev > 1.0:
+                warped[..., c] *= m_cur / m_prev
+        return warped, sel.astype(np.float32), ""
