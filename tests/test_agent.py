@@ -258,6 +258,49 @@ def test_full_cascade_continuous_reaches_goal_pose() -> None:
     assert agent.geometry_calls == geom.calls
 
 
+class GoalSeenCloserGeometry(FakeGeometry):
+    """Registers the goal yaw ``offset_deg`` off once the newest keyframe stands at the goal
+    (a registration from the goal's own viewpoint that disagrees with the first estimate)."""
+
+    def __init__(self, goal_pose: np.ndarray, offset_deg: float) -> None:
+        super().__init__(goal_pose)
+        self.offset = math.radians(offset_deg)
+
+    def infer(self, views: Sequence[GeometryView]) -> MultiViewPrediction:
+        pred = super().infer(views)
+        newest = views[-2].world_from_cam
+        assert newest is not None
+        if not pred.pose_valid[-1] or np.hypot(*(newest[:2, 3] - self.goal_pose[:2, 3])) > 0.05:
+            return pred
+        poses = pred.world_from_cam.copy()
+        poses[-1] = cam_pose(GOAL[0], GOAL[1], GOAL[2] + self.offset)
+        return MultiViewPrediction(
+            world_from_cam=poses, intrinsics=pred.intrinsics, frame="world",
+            pose_valid=pred.pose_valid, attention_scores=pred.attention_scores,
+        )  # fmt: skip
+
+
+def test_confirming_registration_corrects_the_final_heading() -> None:
+    def final_yaw_error_deg(corrections: int) -> tuple[float, AnyImageNavAgent]:
+        world = FakeWorld((0.0, 0.0, math.pi), GOAL)
+        agent = make_agent(
+            GoalSeenCloserGeometry(cam_pose(*GOAL), 3.0),
+            approach=ApproachConfig(heading_corrections=corrections),
+        )
+        actions = run(world, agent)
+        assert actions[-1] is DiscreteAction.STOP
+        err = (world.yaw - GOAL[2] + math.pi) % (2 * math.pi) - math.pi
+        return math.degrees(err), agent
+
+    corrected, agent = final_yaw_error_deg(1)
+    assert corrected == pytest.approx(3.0, abs=0.5)
+    assert EventKind.HEADING_CORRECTED in kinds(agent)
+    assert agent.stop_reason is StopReason.ALIGNED
+    plain, agent = final_yaw_error_deg(0)
+    assert abs(plain) < 0.5
+    assert EventKind.HEADING_CORRECTED not in kinds(agent)
+
+
 def test_discrete_mode_stops_within_half_a_turn() -> None:
     world = FakeWorld((0.0, 0.0, math.pi), GOAL)
     # The fake world shows the goal photo whatever the exact pose: re-rendered from

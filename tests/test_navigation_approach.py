@@ -96,3 +96,31 @@ def test_config_validation() -> None:
         ApproachConfig(max_plan_failures=0)
     with pytest.raises(ConfigError, match="photometric_min_ncc"):
         ApproachConfig(photometric_min_ncc=2.0)
+
+
+def test_heading_correction_after_a_confirmed_arrival() -> None:
+    ctl = ApproachController(ApproachConfig(heading_corrections=1), CONT)
+    # Within the 0.5 deg tolerance: no correction, none used up.
+    assert not ctl.heading_correction(0.0, math.radians(0.4))
+    assert ctl.heading_corrections == 0
+    ctl.align_steps = 5
+    assert ctl.heading_correction(0.0, math.radians(2.0))
+    assert ctl.heading_corrections == 1 and ctl.align_steps == 0
+    # One per estimate; a new estimate gives it back.
+    assert not ctl.heading_correction(0.0, math.radians(2.0))
+    ctl.new_estimate(replaced=True, restart_alignment=False)
+    assert ctl.heading_correction(0.0, math.radians(-2.0))
+    # Wrapped: 359 deg away is 1 deg away.
+    ctl.new_estimate(replaced=False, restart_alignment=True)
+    assert ctl.heading_correction(math.radians(179.5), math.radians(-179.5))
+
+
+def test_heading_correction_respects_the_mode_and_the_setting() -> None:
+    # Discrete turns are 30 deg: a 10 deg residual cannot be turned away.
+    disc = ApproachController(ApproachConfig(), MotionAdapter())
+    assert not disc.heading_correction(0.0, math.radians(10.0))
+    assert disc.heading_correction(0.0, math.radians(20.0))
+    off = ApproachController(ApproachConfig(heading_corrections=0), CONT)
+    assert not off.heading_correction(0.0, math.radians(5.0))
+    with pytest.raises(ConfigError, match="heading_corrections"):
+        ApproachConfig(heading_corrections=-1)

@@ -4,6 +4,7 @@ the Sim(3)-aligned goal-pose localizer (Eq. 9) and confidence-monitored refineme
 Pure numpy; backends are passed in as instances.
 """
 
+from anyimagenav.localization.denoise import DenoiseOutcome, FrameDenoiser, FrameDenoiserConfig
 from anyimagenav.localization.keyframes import (
     KeyframeMemory,
     KeyframeMemoryConfig,
@@ -29,6 +30,9 @@ from anyimagenav.localization.verifier import (
 )
 
 __all__ = [
+    "DenoiseOutcome",
+    "FrameDenoiser",
+    "FrameDenoiserConfig",
     "GeometryVerifier",
     "GeometryVerifierConfig",
     "KeyframeMemory",

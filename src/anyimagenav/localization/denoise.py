@@ -35,7 +35,7 @@ from anyimagenav._optional import require
 from anyimagenav.errors import ConfigError, ShapeError
 from anyimagenav.geometry.image_noise import estimate_noise_grey
 from anyimagenav.geometry.transforms import invert_se3
-from anyimagenav.types import Observation
+from anyimagenav.types import CameraIntrinsics, Observation
 
 __all__ = ["DenoiseOutcome", "FrameDenoiser", "FrameDenoiserConfig"]
 
@@ -117,6 +117,12 @@ class FrameDenoiser:
         self.config = config if config is not None else FrameDenoiserConfig()
         self._previous: deque[Observation] = deque(maxlen=max(1, self.config.previous_frames))
         self._cv2: Any = None
+        self._rays_key: tuple[float, ...] | None = None
+        self._rays_cache: tuple[NDArray[np.float32], NDArray[np.float32]] = (
+            np.zeros((1, 0), np.float32),
+            np.zeros((0, 1), np.float32),
+        )
+        self._window_cache: NDArray[np.float32] | None = None
 
     def reset(self) -> None:
         """Forget the previous frames."""
@@ -170,6 +176,16 @@ class FrameDenoiser:
 
     # -- internals -----------------------------------------------------------------------
 
+    def _rays(self, k: CameraIntrinsics) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """(1, W) and (H, 1) normalised ray coordinates x/z, y/z of ``k``'s pixel centres."""
+        key = (k.fx, k.fy, k.cx, k.cy, k.width, k.height)
+        if self._rays_key != key:
+            u = (np.arange(k.width, dtype=np.float32) + 0.5 - np.float32(k.cx)) / np.float32(k.fx)
+            v = (np.arange(k.height, dtype=np.float32) + 0.5 - np.float32(k.cy)) / np.float32(k.fy)
+            self._rays_cache = (u[None, :], v[:, None])
+            self._rays_key = key
+        return self._rays_cache
+
     def _warp(
         self, prev: Observation, cur: Observation, cur_grey: NDArray[np.uint8]
     ) -> tuple[NDArray[np.float32] | None, NDArray[np.float32], str]:
@@ -179,66 +195,73 @@ class FrameDenoiser:
         h, w = cur.depth_m.shape
         ph, pw = prev.depth_m.shape
         none = np.zeros((h, w), np.float32)
-        k, kp = cur.intrinsics, prev.intrinsics
-        z = cur.depth_m.astype(np.float64)
-        u = np.arange(w, dtype=np.float64) + 0.5
-        v = np.arange(h, dtype=np.float64) + 0.5
-        x = (u[None, :] - k.cx) / k.fx * z
-        y = (v[:, None] - k.cy) / k.fy * z
-        rel = invert_se3(prev.world_from_cam) @ cur.world_from_cam  # prev_from_cur
-        r, t = rel[:3, :3], rel[:3, 3]
-        xs = r[0, 0] * x + r[0, 1] * y + r[0, 2] * z + t[0]
-        ys = r[1, 0] * x + r[1, 1] * y + r[1, 2] * z + t[1]
-        zs = r[2, 0] * x + r[2, 1] * y + r[2, 2] * z + t[2]
+        kp = prev.intrinsics
+        rx, ry = self._rays(cur.intrinsics)
+        z = cur.depth_m
+        rel = (invert_se3(prev.world_from_cam) @ cur.world_from_cam).astype(np.float32)
+        r, t = rel[:3, :3], rel[:3, 3]  # prev_from_cur
+        # Points in prev's camera: R (z * ray) + t, with ray = (x/z, y/z, 1).
+        zs = z * (r[2, 0] * rx + r[2, 1] * ry + r[2, 2]) + t[2]
         front = (z > 0) & (zs > 1e-3)
-        zs_safe = np.where(front, zs, 1.0)
-        us = kp.fx * xs / zs_safe + kp.cx  # continuous pixel coordinates in prev
-        vs = kp.fy * ys / zs_safe + kp.cy
-        inside = front & (us >= 0.5) & (us <= pw - 0.5) & (vs >= 0.5) & (vs <= ph - 0.5)
+        inv = np.float32(1.0) / np.where(front, zs, np.float32(1.0))
+        xs = z * (r[0, 0] * rx + r[0, 1] * ry + r[0, 2]) + t[0]
+        ys = z * (r[1, 0] * rx + r[1, 1] * ry + r[1, 2]) + t[1]
+        # OpenCV samples with pixel centres at integers: continuous coordinate - 0.5.
+        map_x = xs * inv * np.float32(kp.fx) + np.float32(kp.cx - 0.5)
+        map_y = ys * inv * np.float32(kp.fy) + np.float32(kp.cy - 0.5)
+        inside = front & (map_x >= 0) & (map_x <= pw - 1) & (map_y >= 0) & (map_y <= ph - 1)
         if inside.mean() < cfg.min_overlap:
             return None, none, "too little overlap"
-        # OpenCV samples with pixel centres at integers.
-        map_x = np.where(inside, us - 0.5, -1.0).astype(np.float32)
-        map_y = np.where(inside, vs - 0.5, -1.0).astype(np.float32)
-        prev_depth = cv2.remap(
-            prev.depth_m, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT
-        )
-        consistent = inside & (np.abs(prev_depth - zs) <= cfg.depth_tolerance * zs)
-        if consistent.mean() < cfg.min_overlap:
-            return None, none, "too few consistent pixels (occlusion or depth noise)"
-        prev_rgb = np.ascontiguousarray(prev.rgb)
-        warped = cv2.remap(
-            prev_rgb, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-        ).astype(np.float32)
-        mask = consistent.astype(np.float32)
         if cfg.align_shift:
-            warped_grey = cv2.cvtColor(np.clip(warped, 0, 255).astype(np.uint8), cv2.COLOR_RGB2GRAY)
-            # Whole images (a shared mask would pull the peak to zero shift), lightly
-            # smoothed: the frames' noise is independent, their structure is not.
-            a = cv2.GaussianBlur(cur_grey.astype(np.float32), (0, 0), _ALIGN_BLUR_PX)
-            b = cv2.GaussianBlur(warped_grey.astype(np.float32), (0, 0), _ALIGN_BLUR_PX)
-            window = cv2.createHanningWindow((w, h), cv2.CV_32F)
+            # The residual image shift between the warped previous frame and the newest
+            # (odometry errors), by phase correlation at half resolution on whole images
+            # (a shared mask would pull the peak to zero shift), lightly smoothed: the
+            # frames' noise is independent, their structure is not. The shift is folded
+            # into the sampling maps, so the colours are interpolated once.
+            prev_grey = cv2.cvtColor(np.ascontiguousarray(prev.rgb), cv2.COLOR_RGB2GRAY)
+            warped_grey = cv2.remap(prev_grey, map_x, map_y, cv2.INTER_LINEAR,
+                                    borderMode=cv2.BORDER_REPLICATE)  # fmt: skip
+            half = (max(8, w // 2), max(8, h // 2))
+            a = cv2.GaussianBlur(
+                cv2.resize(cur_grey, half, interpolation=cv2.INTER_AREA).astype(np.float32),
+                (0, 0), _ALIGN_BLUR_PX,
+            )  # fmt: skip
+            b = cv2.GaussianBlur(
+                cv2.resize(warped_grey, half, interpolation=cv2.INTER_AREA).astype(np.float32),
+                (0, 0), _ALIGN_BLUR_PX,
+            )  # fmt: skip
+            window = self._window(half)
             (dx, dy), response = cv2.phaseCorrelate(b, a, window)
+            dx, dy = dx * w / half[0], dy * h / half[1]
             if not np.isfinite(response) or response < cfg.min_phase_response:
                 return None, none, f"weak alignment (phase response {response:.3f})"
             if np.hypot(dx, dy) > cfg.max_shift_px:
                 return None, none, f"alignment shift {np.hypot(dx, dy):.1f} px too large"
-            if dx != 0.0 or dy != 0.0:
-                shift = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy]], np.float32)
-                warped = cv2.warpAffine(
-                    warped, shift, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-                )
-                mask = cv2.warpAffine(
-                    mask, shift, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT
-                )
-        sel = mask > 0.5
-        if sel.mean() < cfg.min_overlap:
-            return None, none, "too little overlap after alignment"
+            # out(x) = warped(x - d): sample prev at map(x) - d (the warp is locally a shift).
+            map_x = map_x - np.float32(dx)
+            map_y = map_y - np.float32(dy)
+            inside &= (map_x >= 0) & (map_x <= pw - 1) & (map_y >= 0) & (map_y <= ph - 1)
+        prev_depth = cv2.remap(
+            prev.depth_m, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT
+        )
+        consistent = inside & (np.abs(prev_depth - zs) <= np.float32(cfg.depth_tolerance) * zs)
+        if consistent.mean() < cfg.min_overlap:
+            return None, none, "too few consistent pixels (occlusion or depth noise)"
+        warped = cv2.remap(
+            np.ascontiguousarray(prev.rgb), map_x, map_y, cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        ).astype(np.float32)  # fmt: skip
         # Brightness: match the warped frame's per-channel mean to the newest frame's.
-        cur_f = cur.rgb.astype(np.float32)
-        for c in range(3):
-            m_prev = float(warped[..., c][sel].mean())
-            m_cur = float(cur_f[..., c][sel].mean())
-            if m_prev > 1.0:
-                warped[..., c] *= m_cur / m_prev
-        return warped, sel.astype(np.float32), ""
+        mask8 = consistent.astype(np.uint8)
+        m_prev = cv2.mean(warped, mask=mask8)[:3]
+        m_cur = cv2.mean(np.ascontiguousarray(cur.rgb), mask=mask8)[:3]
+        gain = np.array(
+            [mc / mp if mp > 1.0 else 1.0 for mc, mp in zip(m_cur, m_prev, strict=True)], np.float32
+        )
+        warped *= gain
+        return warped, consistent.astype(np.float32), ""
+
+    def _window(self, size: tuple[int, int]) -> NDArray[np.float32]:
+        if self._window_cache is None or self._window_cache.shape != (size[1], size[0]):
+            self._window_cache = self._cv2.createHanningWindow(size, self._cv2.CV_32F)
+        return self._window_cache

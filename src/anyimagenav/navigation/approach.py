@@ -96,6 +96,14 @@ class ApproachConfig:
     photometric check (no backend call) guards STOP."""
     max_align_steps: int = 12
     """Heading-alignment steps before STOP regardless."""
+    heading_corrections: int = 1
+    """After a confirmed arrival, when the confirming registration (made from the goal
+    position, facing the goal) puts the goal heading outside the heading tolerance, the
+    agent turns to that heading and checks again, at most this many times per estimate.
+    The turn that aligned the heading drifts the odometry (wheel odometry errs by a few
+    per cent of the angle turned), and the confirmation sees the goal from where its
+    photo was taken. Each correction costs another confirmation (``max_confirmations``
+    bounds them); 0 stops on the first confirmed arrival."""
     max_approach_steps: int = 150
     """Approach steps toward one estimate before it is dropped (back to EXPLORE)."""
     max_plan_failures: int = 8
@@ -123,6 +131,8 @@ class ApproachConfig:
             raise ConfigError("ApproachConfig.photometric_min_coverage must be in [0, 1]")
         if self.max_confirmations < 0:
             raise ConfigError("ApproachConfig.max_confirmations must be >= 0")
+        if self.heading_corrections < 0:
+            raise ConfigError("ApproachConfig.heading_corrections must be >= 0")
         if self.max_align_steps < 1 or self.max_approach_steps < 1 or self.max_plan_failures < 1:
             raise ConfigError(
                 "ApproachConfig: max_align_steps, max_approach_steps and max_plan_failures must be >= 1"
@@ -192,10 +202,13 @@ class ApproachController:
         """Alignment steps so far."""
         self.plan_failures = 0
         """Consecutive planning failures toward the estimate."""
+        self.heading_corrections = 0
+        """Heading corrections made for the current estimate."""
 
     def new_estimate(self, *, replaced: bool, restart_alignment: bool) -> None:
         """A new (``replaced=False``) or refined estimate is pursued."""
         self.plan_failures = 0
+        self.heading_corrections = 0
         if not replaced:
             self.approach_steps = 0
         if restart_alignment:
@@ -274,6 +287,26 @@ class ApproachController:
                 ApproachStatus.MOVING, drive, motion.drive_direct(dist, bearing_err)
             )
         return ApproachOutcome(ApproachStatus.MOVING, drive, motion.follow(plan, xy, yaw))
+
+    def heading_correction(self, yaw_rad: float, confirmed_yaw_rad: float) -> bool:
+        """Whether to turn again after a confirmed arrival (see ``heading_corrections``).
+
+        Args:
+            yaw_rad: The agent's heading now.
+            confirmed_yaw_rad: The goal heading the confirming registration found.
+
+        Returns:
+            True when the heading is off by more than the mode's tolerance and a
+            correction is left for this estimate; the alignment then starts over.
+        """
+        err = float(wrap_angle(confirmed_yaw_rad - yaw_rad))
+        if self.heading_corrections >= self.config.heading_corrections:
+            return False
+        if self.motion.heading_aligned(err, self.config.heading_tolerance_deg):
+            return False
+        self.heading_corrections += 1
+        self.align_steps = 0
+        return True
 
     def align(self, yaw_rad: float, goal_yaw_rad: float) -> ApproachOutcome:
         """One heading-alignment step (``ARRIVED`` once aligned or out of steps)."""

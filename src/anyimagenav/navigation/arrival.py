@@ -83,6 +83,8 @@ class ArrivalResult:
     """The re-verification, when it ran."""
     verify_called: bool = False
     """Whether the verifier was called (faulted or not)."""
+    goal_world_from_cam: NDArray[np.float64] | None = None
+    """(4, 4) the goal pose the confirming registration found (``CONFIRMED`` only)."""
 
 
 def grey_grid(rgb: NDArray[np.uint8], n: int = 32) -> NDArray[np.float64] | None:
@@ -266,6 +268,7 @@ class ArrivalCheck:
                 verify_called=True,
             )
         offset = math.inf
+        confirmed_pose: NDArray[np.float64] | None = None
         if ver.accepted and ver.prediction is not None:
             try:
                 loc = self.localizer.localize_prediction(frames, ver.prediction)
@@ -273,6 +276,7 @@ class ArrivalCheck:
                 notes.append(Event(EventKind.ARRIVAL_CHECK_ERROR, f"arrival check failed: {exc!r}"))
             else:
                 if loc.goal_world_from_cam is not None:
+                    confirmed_pose = loc.goal_world_from_cam
                     offset = float(np.hypot(*(loc.goal_world_from_cam[:2, 3] - agent_xy)))
         if offset <= ap.confirm_tolerance_m:
             notes.append(
@@ -289,6 +293,7 @@ class ArrivalCheck:
                 offset_m=offset,
                 verification=ver,
                 verify_called=True,
+                goal_world_from_cam=confirmed_pose,
             )
         why = ver.reason or f"the goal registers {offset:.2f} m away"
         return self._reject(

@@ -33,6 +33,7 @@ class EventKind(enum.Enum):
     ARRIVAL_CONFIRMED = "arrival_confirmed"
     ARRIVAL_CHECK_ERROR = "arrival_check_error"
     ARRIVAL_REJECTED = "arrival_rejected"
+    HEADING_CORRECTED = "heading_corrected"
     SCAN_STARTED = "scan_started"
     REVISIT = "revisit"
     COLLISION = "collision"

@@ -8,6 +8,7 @@ estimate is refused.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from collections.abc import Callable
@@ -189,6 +190,13 @@ class GoalEstimate:
     """How far ``target_xy`` was moved out of an obstacle (0 if not)."""
     result: LocalizationResult
     """The localizer's full result (quality report included)."""
+
+    def with_heading_of(self, world_from_cam: NDArray[np.float64]) -> GoalEstimate:
+        """This estimate with the orientation of ``world_from_cam`` (a (4, 4) pose whose
+        heading a later registration found); position and target stay."""
+        pose = np.array(self.world_from_cam, dtype=np.float64)
+        pose[:3, :3] = np.asarray(world_from_cam, dtype=np.float64)[:3, :3]
+        return dataclasses.replace(self, world_from_cam=pose, yaw_rad=heading_of(pose))
 
     def event(self, *, replaced: bool) -> Event:
         """The diagnostic note for pursuing this estimate (new, or refining the last one)."""
