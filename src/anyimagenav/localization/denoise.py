@@ -68,6 +68,11 @@ class FrameDenoiserConfig:
     """Larger corrections than this are taken as a failed alignment: the frame is skipped."""
     min_phase_response: float = 0.05
     """Phase-correlation peaks weaker than this are taken as a failed alignment."""
+    max_magnification: float | None = 1.15
+    """A previous frame's pixel is used only where it saw the point at most this much
+    coarser than the newest frame does (its depth over the newest frame's, times the
+    focal-length ratio): a frame taken from farther away, magnified into the newest,
+    blurs the texture registration needs. None uses every consistent pixel."""
 
     def __post_init__(self) -> None:
         if self.previous_frames < 0:
@@ -80,6 +85,8 @@ class FrameDenoiserConfig:
             raise ConfigError("FrameDenoiserConfig.depth_tolerance must be in (0, 1)")
         if not 0 <= self.min_overlap <= 1:
             raise ConfigError("FrameDenoiserConfig.min_overlap must be in [0, 1]")
+        if self.max_magnification is not None and not self.max_magnification >= 1:
+            raise ConfigError("FrameDenoiserConfig.max_magnification must be >= 1 or None")
         if not self.max_shift_px > 0 or not self.min_phase_response >= 0:
             raise ConfigError(
                 "FrameDenoiserConfig needs max_shift_px > 0 and min_phase_response >= 0"
@@ -245,6 +252,11 @@ class FrameDenoiser:
             prev.depth_m, map_x, map_y, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT
         )
         consistent = inside & (np.abs(prev_depth - zs) <= np.float32(cfg.depth_tolerance) * zs)
+        if cfg.max_magnification is not None:
+            # A previous frame that saw a point from farther away (and through a wider
+            # pixel) resolves it more coarsely: magnified into the newest frame, it blurs.
+            mag = (zs * np.float32(cur.intrinsics.fx)) / np.maximum(z * np.float32(kp.fx), 1e-6)
+            consistent &= mag <= np.float32(cfg.max_magnification)
         if consistent.mean() < cfg.min_overlap:
             return None, none, "too few consistent pixels (occlusion or depth noise)"
         warped = cv2.remap(
