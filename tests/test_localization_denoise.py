@@ -187,3 +187,27 @@ def test_bad_input_and_config() -> None:
     ):
         with pytest.raises(ConfigError):
             FrameDenoiserConfig(**bad)  # type: ignore[arg-type]
+
+
+def test_a_frame_from_farther_away_is_not_magnified_in() -> None:
+    # Both frames face a wall; the previous one stood 0.5 m farther back (at 2.5 m it
+    # sees the wall 1.25x more coarsely than the newest frame does at 2 m).
+    rng = np.random.default_rng(5)
+    tex = texture()
+
+    def wall_frame(depth: float, back_m: float) -> Observation:
+        obs, _ = frame(tex, 0.0, 0.0, rng)
+        pose = np.eye(4)
+        pose[2, 3] = -back_m  # camera z is the optical axis: backwards
+        return Observation(
+            rgb=obs.rgb, depth_m=np.full((H, W), depth, np.float32), world_from_cam=pose,
+            intrinsics=K,
+        )  # fmt: skip
+
+    for mag, used in ((1.15, 0), (None, 1)):
+        den = FrameDenoiser(FrameDenoiserConfig(max_magnification=mag, align_shift=False))
+        den.process(wall_frame(2.5, 0.5))
+        out = den.process(wall_frame(2.0, 0.0))
+        assert out.frames_used == used
+    with pytest.raises(ConfigError, match="max_magnification"):
+        FrameDenoiserConfig(max_magnification=0.9)
