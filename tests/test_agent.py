@@ -281,24 +281,27 @@ class GoalSeenCloserGeometry(FakeGeometry):
 
 
 def test_confirming_registration_corrects_the_final_heading() -> None:
-    def final_yaw_error_deg(corrections: int) -> tuple[float, AnyImageNavAgent]:
+    def final_yaw_error_deg(max_deg: float) -> tuple[float, AnyImageNavAgent]:
         world = FakeWorld((0.0, 0.0, math.pi), GOAL)
         agent = make_agent(
             GoalSeenCloserGeometry(cam_pose(*GOAL), 3.0),
-            approach=ApproachConfig(heading_corrections=corrections),
+            approach=ApproachConfig(heading_correction_max_deg=max_deg),
         )
         actions = run(world, agent)
         assert actions[-1] is DiscreteAction.STOP
         err = (world.yaw - GOAL[2] + math.pi) % (2 * math.pi) - math.pi
         return math.degrees(err), agent
 
-    corrected, agent = final_yaw_error_deg(1)
+    corrected, agent = final_yaw_error_deg(10.0)
     assert corrected == pytest.approx(3.0, abs=0.5)
-    assert EventKind.HEADING_CORRECTED in kinds(agent)
+    assert kinds(agent).count(EventKind.HEADING_CORRECTED) == 1
+    # One confirmation: the arrival after the correcting turn is not checked again.
+    assert kinds(agent).count(EventKind.ARRIVAL_CONFIRMED) == 1
     assert agent.stop_reason is StopReason.ALIGNED
-    plain, agent = final_yaw_error_deg(0)
-    assert abs(plain) < 0.5
-    assert EventKind.HEADING_CORRECTED not in kinds(agent)
+    for max_deg in (0.0, 2.0):  # off, or a disagreement larger than drift
+        plain, agent = final_yaw_error_deg(max_deg)
+        assert abs(plain) < 0.5
+        assert EventKind.HEADING_CORRECTED not in kinds(agent)
 
 
 def test_discrete_mode_stops_within_half_a_turn() -> None:

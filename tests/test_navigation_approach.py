@@ -99,28 +99,30 @@ def test_config_validation() -> None:
 
 
 def test_heading_correction_after_a_confirmed_arrival() -> None:
-    ctl = ApproachController(ApproachConfig(heading_corrections=1), CONT)
-    # Within the 0.5 deg tolerance: no correction, none used up.
+    ctl = ApproachController(ApproachConfig(), CONT)
+    # Within the 0.5 deg tolerance, or beyond the 10 deg of drift: no correction.
     assert not ctl.heading_correction(0.0, math.radians(0.4))
-    assert ctl.heading_corrections == 0
+    assert not ctl.heading_correction(0.0, math.radians(10.5))
+    assert not ctl.heading_corrected
     ctl.align_steps = 5
     assert ctl.heading_correction(0.0, math.radians(2.0))
-    assert ctl.heading_corrections == 1 and ctl.align_steps == 0
-    # One per estimate; a new estimate gives it back.
+    assert ctl.heading_corrected and ctl.align_steps == 0
+    # Once per estimate; a new or refined estimate gives it back.
     assert not ctl.heading_correction(0.0, math.radians(2.0))
     ctl.new_estimate(replaced=True, restart_alignment=False)
-    assert ctl.heading_correction(0.0, math.radians(-2.0))
+    assert not ctl.heading_corrected
+    assert ctl.heading_correction(0.0, math.radians(-9.5))
     # Wrapped: 359 deg away is 1 deg away.
-    ctl.new_estimate(replaced=False, restart_alignment=True)
+    ctl.reset()
     assert ctl.heading_correction(math.radians(179.5), math.radians(-179.5))
 
 
 def test_heading_correction_respects_the_mode_and_the_setting() -> None:
-    # Discrete turns are 30 deg: a 10 deg residual cannot be turned away.
-    disc = ApproachController(ApproachConfig(), MotionAdapter())
+    # Discrete turns are 30 deg: a residual within half a turn cannot be turned away.
+    disc = ApproachController(ApproachConfig(heading_correction_max_deg=30.0), MotionAdapter())
     assert not disc.heading_correction(0.0, math.radians(10.0))
     assert disc.heading_correction(0.0, math.radians(20.0))
-    off = ApproachController(ApproachConfig(heading_corrections=0), CONT)
+    off = ApproachController(ApproachConfig(heading_correction_max_deg=0.0), CONT)
     assert not off.heading_correction(0.0, math.radians(5.0))
-    with pytest.raises(ConfigError, match="heading_corrections"):
-        ApproachConfig(heading_corrections=-1)
+    with pytest.raises(ConfigError, match="heading_correction_max_deg"):
+        ApproachConfig(heading_correction_max_deg=-1.0)

@@ -290,6 +290,8 @@ class AnyImageNavAgent:
         if out.status is ApproachStatus.GIVE_UP:
             self._drop_estimate(rec, out.reason)
             return None
+        if self.approach.heading_corrected:  # confirmed before the correcting turn
+            return self._stop(_STOP_FOR[ArrivalVerdict.CONFIRMED])
         check = self.arrival.check(
             est.target_xy, xy, self.memory, self.goal, self._t, rec.events, est.world_from_cam
         )

@@ -96,14 +96,14 @@ class ApproachConfig:
     photometric check (no backend call) guards STOP."""
     max_align_steps: int = 12
     """Heading-alignment steps before STOP regardless."""
-    heading_corrections: int = 1
+    heading_correction_max_deg: float = 10.0
     """After a confirmed arrival, when the confirming registration (made from the goal
-    position, facing the goal) puts the goal heading outside the heading tolerance, the
-    agent turns to that heading and checks again, at most this many times per estimate.
-    The turn that aligned the heading drifts the odometry (wheel odometry errs by a few
-    per cent of the angle turned), and the confirmation sees the goal from where its
-    photo was taken. Each correction costs another confirmation (``max_confirmations``
-    bounds them); 0 stops on the first confirmed arrival."""
+    position, facing the goal) puts the goal heading outside the heading tolerance but
+    at most this far from the current heading, the agent turns to that heading once and
+    stops there (the arrival was confirmed; no second check). The turn that aligned the
+    heading drifts the odometry (wheel odometry errs by a few per cent of the angle
+    turned); a larger disagreement is not drift, and is left alone. 0 switches it off;
+    with discrete actions (half a turn of tolerance) it never applies."""
     max_approach_steps: int = 150
     """Approach steps toward one estimate before it is dropped (back to EXPLORE)."""
     max_plan_failures: int = 8
@@ -131,8 +131,10 @@ class ApproachConfig:
             raise ConfigError("ApproachConfig.photometric_min_coverage must be in [0, 1]")
         if self.max_confirmations < 0:
             raise ConfigError("ApproachConfig.max_confirmations must be >= 0")
-        if self.heading_corrections < 0:
-            raise ConfigError("ApproachConfig.heading_corrections must be >= 0")
+        check_positive(
+            "ApproachConfig", "heading_correction_max_deg", self.heading_correction_max_deg,
+            zero_ok=True,
+        )  # fmt: skip
         if self.max_align_steps < 1 or self.max_approach_steps < 1 or self.max_plan_failures < 1:
             raise ConfigError(
                 "ApproachConfig: max_align_steps, max_approach_steps and max_plan_failures must be >= 1"
@@ -202,13 +204,14 @@ class ApproachController:
         """Alignment steps so far."""
         self.plan_failures = 0
         """Consecutive planning failures toward the estimate."""
-        self.heading_corrections = 0
-        """Heading corrections made for the current estimate."""
+        self.heading_corrected = False
+        """Whether the current estimate's confirmed heading was corrected (then the next
+        arrival stops without another check)."""
 
     def new_estimate(self, *, replaced: bool, restart_alignment: bool) -> None:
         """A new (``replaced=False``) or refined estimate is pursued."""
         self.plan_failures = 0
-        self.heading_corrections = 0
+        self.heading_corrected = False
         if not replaced:
             self.approach_steps = 0
         if restart_alignment:
@@ -289,22 +292,25 @@ class ApproachController:
         return ApproachOutcome(ApproachStatus.MOVING, drive, motion.follow(plan, xy, yaw))
 
     def heading_correction(self, yaw_rad: float, confirmed_yaw_rad: float) -> bool:
-        """Whether to turn again after a confirmed arrival (see ``heading_corrections``).
+        """Whether to turn once more after a confirmed arrival (``heading_correction_max_deg``).
 
         Args:
             yaw_rad: The agent's heading now.
             confirmed_yaw_rad: The goal heading the confirming registration found.
 
         Returns:
-            True when the heading is off by more than the mode's tolerance and a
-            correction is left for this estimate; the alignment then starts over.
+            True when the heading is off by more than the mode's tolerance and at most
+            ``heading_correction_max_deg``, and this estimate was not corrected yet;
+            the alignment then starts over and :attr:`heading_corrected` is set.
         """
         err = float(wrap_angle(confirmed_yaw_rad - yaw_rad))
-        if self.heading_corrections >= self.config.heading_corrections:
+        if self.heading_corrected or abs(err) > math.radians(
+            self.config.heading_correction_max_deg
+        ):
             return False
         if self.motion.heading_aligned(err, self.config.heading_tolerance_deg):
             return False
-        self.heading_corrections += 1
+        self.heading_corrected = True
         self.align_steps = 0
         return True
 
