@@ -211,3 +211,37 @@ def test_a_frame_from_farther_away_is_not_magnified_in() -> None:
         assert out.frames_used == used
     with pytest.raises(ConfigError, match="max_magnification"):
         FrameDenoiserConfig(max_magnification=0.9)
+
+
+def test_the_agent_keeps_denoised_keyframes_when_enabled() -> None:
+    """Noisy simulator frames: off by default; enabled, the keyframes are averaged."""
+    from anyimagenav.actions import MoveBy
+    from anyimagenav.agent import AgentConfig, AnyImageNavAgent
+    from anyimagenav.navigation import ActionConfig
+    from anyimagenav.sim import NoiseConfig, ProceduralScene, SimConfig, generate_episodes
+    from anyimagenav.sim.mesh_sim import MeshSimulator
+
+    scene = ProceduralScene(1)
+    episode = generate_episodes(scene, "imagenav", 1, seed=1)[0]
+    sim = MeshSimulator(scene, SimConfig(noise=NoiseConfig.preset("standard")))
+    assert AgentConfig().denoise.enabled is False
+    for enabled in (False, True):
+        cfg = AgentConfig(
+            actions=ActionConfig(mode="continuous"),
+            denoise=FrameDenoiserConfig(enabled=enabled),
+        )
+        agent = AnyImageNavAgent(cfg)
+        obs = sim.reset(episode)
+        agent.reset(sim.goal_image().rgb)
+        raw = []
+        for _ in range(4):
+            agent.act(obs)
+            raw.append(obs.rgb)
+            obs = sim.step(MoveBy(0.0, 0.1))
+        used = [r.denoise_frames for r in agent.trace]
+        if enabled:
+            assert used[0] == 0 and max(used) >= 1
+            assert not np.array_equal(agent.memory.frames[-1].rgb, raw[-1])
+        else:
+            assert used == [0, 0, 0, 0]
+            assert np.array_equal(agent.memory.frames[-1].rgb, raw[-1])
