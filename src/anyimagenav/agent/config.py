@@ -72,9 +72,7 @@ class AgentConfig:
     """Action space (discrete by default, as the paper's Habitat setting)."""
     keyframes: KeyframeMemoryConfig = field(default_factory=KeyframeMemoryConfig)
     """Short (m = 4) and long windows."""
-    denoise: FrameDenoiserConfig = field(
-        default_factory=lambda: FrameDenoiserConfig(enabled=False)
-    )
+    denoise: FrameDenoiserConfig = field(default_factory=lambda: FrameDenoiserConfig(enabled=False))
     """Multi-frame denoising of the keyframes; off by default (``{"denoise": {"enabled":
     true}}`` turns it on): it raises the weight-free registration's recall under sensor
     noise, but not the agent's success on the development split (docs/results.md)."""
