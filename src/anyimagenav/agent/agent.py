@@ -300,15 +300,13 @@ class AnyImageNavAgent:
             rec.events.append(Event(EventKind.ARRIVAL_REJECTED, check.reason))
             self._drop_estimate(rec, check.reason)
             return None
-        confirmed = check.goal_world_from_cam
-        if confirmed is not None and self.approach.heading_correction(yaw, heading_of(confirmed)):
+        if check.goal_world_from_cam is not None:
             # Registered from the goal position: its heading beats the odometry's after the turn.
-            self._estimate = est.with_heading_of(confirmed)
-            rec.events.append(Event(EventKind.HEADING_CORRECTED, f"heading corrected to {np.degrees(self._estimate.yaw_rad):.1f} deg by the confirming registration"))  # fmt: skip
-            turn = self.approach.align(yaw, self._estimate.yaw_rad).action
-            if turn is not None:
-                self.state = NavState.ALIGN_HEADING
-                return turn
+            corrected = est.with_heading_of(check.goal_world_from_cam)
+            if self.approach.heading_correction(yaw, corrected.yaw_rad):
+                self._estimate = corrected
+                rec.events.append(Event(EventKind.HEADING_CORRECTED, f"heading corrected to {np.degrees(corrected.yaw_rad):.1f} deg by the confirming registration"))  # fmt: skip
+                return self.approach.align(yaw, corrected.yaw_rad).action  # still ALIGN_HEADING
         return self._stop(_STOP_FOR[check.verdict])
 
     # ------------------------------------------------------------------ the cascade

@@ -162,9 +162,8 @@ class FrameDenoiser:
         self._previous.append(observation)
         if noise <= cfg.noise_threshold_grey or not previous:
             return DenoiseOutcome(observation, noise, 0, 1.0)
-        target = observation.rgb.astype(np.float32)
-        acc = target.copy()
-        count = np.ones(target.shape[:2], np.float32)
+        acc = observation.rgb.astype(np.float32)
+        count = np.ones(acc.shape[:2], np.float32)
         skipped: list[str] = []
         used = 0
         for prev in previous:
