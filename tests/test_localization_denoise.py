@@ -213,11 +213,46 @@ def test_a_frame_from_farther_away_is_not_magnified_in() -> None:
         FrameDenoiserConfig(max_magnification=0.9)
 
 
-def test_the_agent_keeps_denoised_keyframes_when_enabled() -> None:
-    """Noisy simulator frames: off by default; enabled, the keyframes are averaged."""
+def test_frames_taken_elsewhere_are_left_out_when_motion_is_limited() -> None:
+    rng = np.random.default_rng(3)
+    tex = texture()
+    limited = FrameDenoiserConfig(align_shift=False, max_motion_m=0.05, max_motion_deg=2.0)
+    for cfg, moved_used, still_used in (
+        (limited, 0, 1),
+        (FrameDenoiserConfig(align_shift=False), 1, 1),
+    ):
+        den = FrameDenoiser(cfg)
+        den.process(frame(tex, 0.0, 0.0, rng)[0])
+        moved = den.process(frame(tex, 8.0, 8.0, rng)[0])  # 0.17 m to the side
+        assert moved.frames_used == moved_used
+        if not moved_used:
+            assert "m away" in moved.skipped[0]
+        den.reset()
+        den.process(frame(tex, 0.0, 0.0, rng)[0])
+        assert den.process(frame(tex, 0.0, 0.0, rng)[0]).frames_used == still_used
+    # A turn: the same position, 5 deg about the optical axis.
+    den = FrameDenoiser(limited)
+    a, _ = frame(tex, 0.0, 0.0, rng)
+    b, _ = frame(tex, 0.0, 0.0, rng)
+    c5, s5 = np.cos(np.radians(5.0)), np.sin(np.radians(5.0))
+    turned = b.world_from_cam.copy()
+    turned[:2, :2] = [[c5, -s5], [s5, c5]]
+    den.process(a)
+    out = den.process(Observation(b.rgb, b.depth_m, turned, K))
+    assert out.frames_used == 0 and "deg away" in out.skipped[0]
+    for bad in ({"max_motion_m": -1.0}, {"max_motion_deg": float("nan")}):
+        with pytest.raises(ConfigError, match="max_motion"):
+            FrameDenoiserConfig(**bad)
+
+
+def test_the_agent_averages_only_frames_taken_standing_still_when_limited() -> None:
+    """Noisy simulator frames: off by default; limited to standing still, frames taken
+    while turning are kept raw and frames taken standing still are averaged; without the
+    limit every frame is."""
     from anyimagenav.actions import MoveBy
     from anyimagenav.agent import AgentConfig, AnyImageNavAgent
     from anyimagenav.navigation import ActionConfig
+    from anyimagenav.navigation.hold import HoldConfig
     from anyimagenav.sim import NoiseConfig, ProceduralScene, SimConfig, generate_episodes
     from anyimagenav.sim.mesh_sim import MeshSimulator
 
@@ -225,11 +260,17 @@ def test_the_agent_keeps_denoised_keyframes_when_enabled() -> None:
     episode = generate_episodes(scene, "imagenav", 1, seed=1)[0]
     sim = MeshSimulator(scene, SimConfig(noise=NoiseConfig.preset("standard")))
     assert AgentConfig().denoise.enabled is False
-    for enabled in (False, True):
+    still = FrameDenoiserConfig(max_motion_m=0.05, max_motion_deg=2.0)
+    for denoise, turn, expect in (
+        (still, 0.1, [0, 0, 0, 0]),
+        (still, 0.0, [0, 1, 2, 3]),
+        (FrameDenoiserConfig(), 0.1, None),
+        (FrameDenoiserConfig(enabled=False), 0.0, [0, 0, 0, 0]),
+    ):
         cfg = AgentConfig(
-            actions=ActionConfig(mode="continuous"),
-            denoise=FrameDenoiserConfig(enabled=enabled),
-        )
+            actions=ActionConfig(mode="continuous"), denoise=denoise,
+            hold=HoldConfig(enabled=False),
+        )  # fmt: skip
         agent = AnyImageNavAgent(cfg)
         obs = sim.reset(episode)
         agent.reset(sim.goal_image().rgb)
@@ -237,11 +278,11 @@ def test_the_agent_keeps_denoised_keyframes_when_enabled() -> None:
         for _ in range(4):
             agent.act(obs)
             raw.append(obs.rgb)
-            obs = sim.step(MoveBy(0.0, 0.1))
+            obs = sim.step(MoveBy(0.0, turn))
         used = [r.denoise_frames for r in agent.trace]
-        if enabled:
+        if expect is None:
             assert used[0] == 0 and max(used) >= 1
-            assert not np.array_equal(agent.memory.frames[-1].rgb, raw[-1])
         else:
-            assert used == [0, 0, 0, 0]
-            assert np.array_equal(agent.memory.frames[-1].rgb, raw[-1])
+            assert used == expect
+        averaged = not np.array_equal(agent.memory.frames[-1].rgb, raw[-1])
+        assert averaged == (max(used) > 0)

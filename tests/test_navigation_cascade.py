@@ -217,3 +217,17 @@ def test_no_verification_of_a_view_already_rejected() -> None:
     assert step(c, 3, memory(), has_estimate=True).verify_called
     c.reset()
     assert step(c, 4, memory()).status is CascadeStatus.REJECTED  # a new episode forgets
+
+
+def test_a_fresh_view_is_verified_whatever_the_gate_cadence_and_seen_view_rule() -> None:
+    ver = Verifier((False, 0.05))
+    c = controller(ver, Localizer(), verify_cooldown_steps=5, seen_view_radius_m=0.25)
+    assert step(c, 0, memory()).status is CascadeStatus.REJECTED
+    # Same view, in the cool-down, gate shut: idle, unless the frame is a fresh image of it.
+    assert step(c, 1, memory(), gate_open=False).status is CascadeStatus.IDLE
+    out = step(c, 2, memory(), gate_open=False, fresh_view=True)
+    assert out.status is CascadeStatus.REJECTED and ver.calls == 2
+    # With an estimate the refinement clock still decides.
+    c2 = controller(Verifier((True, 0.3)), Localizer(), refine_every_steps=3)
+    assert step(c2, 1, memory(), has_estimate=True).verify_called
+    assert not step(c2, 2, memory(), has_estimate=True, fresh_view=True).verify_called

@@ -93,7 +93,7 @@ class AnyImageNavAgent:
         self.occupancy, self.explorer, self.motion = p.occupancy, p.explorer, p.motion
         self.guard, self.cascade, self.costmap = p.guard, p.cascade, p.costmap
         self.approach, self.arrival, self.stuck = p.approach, p.arrival, p.stuck
-        self.scans, self.denoiser = p.scans, p.denoiser
+        self.scans, self.denoiser, self.holds = p.scans, p.denoiser, p.holds
         self._modes: dict[NavState, _Mode] = {
             NavState.LOOK_AROUND: self._look_around,
             NavState.EXPLORE: lambda xy, yaw, rec: None,
@@ -123,7 +123,7 @@ class AnyImageNavAgent:
     def _reset_state(self) -> None:
         for part in (self.memory, self.denoiser, self.occupancy, self.refiner, self.explorer, self.guard):  # fmt: skip
             part.reset()
-        for step in (self.cascade, self.costmap, self.approach, self.arrival, self.stuck):
+        for step in (self.cascade, self.costmap, self.approach, self.arrival, self.stuck, self.holds):  # fmt: skip
             step.reset()
         self.scans.reset()
         self.trace: list[StepRecord] = []
@@ -136,6 +136,7 @@ class AnyImageNavAgent:
         self._feature_faults = 0
         self._estimate: GoalEstimate | None = None
         self._last_action: AgentAction | None = None
+        self._noisy = False
 
     @property
     def estimate(self) -> GoalEstimate | None:
@@ -210,6 +211,7 @@ class AnyImageNavAgent:
         # frame; the maps the raw one.
         denoised = self.denoiser.process(obs)
         rec.denoise_frames = denoised.frames_used
+        self._noisy = denoised.noise_grey > self.denoiser.config.noise_threshold_grey
         self.memory.add(denoised.observation)
         self.occupancy.update(obs)
         try:
@@ -230,6 +232,9 @@ class AnyImageNavAgent:
             rec.states.append(self.state)
             return self._stop(StopReason.STEP_BUDGET)
         self._run_cascade(xy, rec)  # whatever the mode: it costs calls, not actions
+        if self._estimate is None and self.holds.hold():
+            rec.states.append(self.state)
+            return self.motion.hold_still()
         movable = self.state not in (NavState.LOOK_AROUND, NavState.ALIGN_HEADING)
         recovery = self.stuck.step(rec.events, may_start=movable)
         if recovery.started:
@@ -318,10 +323,13 @@ class AnyImageNavAgent:
         out = self.cascade.step(
             self._t, self.memory, self.goal, rec.events, gate_open=rec.gate_open, place=place,
             scanning=self.state is NavState.LOOK_AROUND, has_estimate=self._estimate is not None,
+            fresh_view=self.holds.verify_due(),
         )  # fmt: skip
         rec.note_verification(out.verify_called, out.verification)
         rec.note_localization(out.localize_called, out.localization)
         rejected = out.status is CascadeStatus.REJECTED and self._estimate is None
+        if rejected:  # almost registered under noise: stand still and average a few frames?
+            self.holds.consider(xy, rec.agent_yaw_rad, out.verification, noisy=self._noisy, notes=rec.events)  # fmt: skip
         if rejected and self.state is NavState.EXPLORE:
             if self.scans.start_scan(xy, "the gate opened here", rec.events):
                 self._enter_scan()
@@ -333,6 +341,7 @@ class AnyImageNavAgent:
             if restart:
                 self.state = NavState.APPROACH
             self.stuck.cancel()
+            self.holds.cancel()
 
     # ------------------------------------------------------------------ transitions
     def _enter_scan(self) -> None:

@@ -29,6 +29,7 @@ from anyimagenav.navigation import (
     ScanScheduler,
     StuckMonitor,
 )
+from anyimagenav.navigation.hold import HoldScheduler
 from anyimagenav.planning.fmm import FMMPlanner, FMMPlannerConfig
 from anyimagenav.planning.safe_fmm import SafeFMMPlanner
 
@@ -46,6 +47,7 @@ class AgentParts:
     local_planner: SafeFMMPlanner | FMMPlanner
     memory: KeyframeMemory
     denoiser: FrameDenoiser
+    holds: HoldScheduler
     occupancy: OccupancyMap
     explorer: Explorer
     motion: MotionAdapter
@@ -107,6 +109,7 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
         # The long window is judged by the thresholds of the aligner that will align it.
         memory=KeyframeMemory(cfg.keyframes, alignment=localizer.aligner.config),
         denoiser=FrameDenoiser(cfg.denoise),
+        holds=HoldScheduler(cfg.hold, can_hold=motion.continuous and cfg.denoise.enabled),
         occupancy=occupancy,
         explorer=Explorer(cfg),
         motion=motion,

@@ -23,6 +23,7 @@ from anyimagenav.mapping.occupancy import OccupancyMapConfig
 from anyimagenav.mapping.relevance import RelevanceGateConfig, RelevanceMapConfig
 from anyimagenav.navigation.approach import ApproachConfig
 from anyimagenav.navigation.cascade import CascadeConfig
+from anyimagenav.navigation.hold import HoldConfig
 from anyimagenav.navigation.motion import ActionConfig, ActionMode
 from anyimagenav.navigation.scan import ExploreConfig
 from anyimagenav.navigation.stuck import StuckConfig
@@ -37,6 +38,7 @@ __all__ = [
     "BackendsConfig",
     "CascadeConfig",
     "ExploreConfig",
+    "HoldConfig",
     "StuckConfig",
     "TargetPlacementConfig",
 ]
@@ -75,7 +77,12 @@ class AgentConfig:
     denoise: FrameDenoiserConfig = field(default_factory=lambda: FrameDenoiserConfig(enabled=False))
     """Multi-frame denoising of the keyframes; off by default (``{"denoise": {"enabled":
     true}}`` turns it on): it raises the weight-free registration's recall under sensor
-    noise, but not the agent's success on the development split (docs/results.md)."""
+    noise, but not the agent's success on the development split (docs/results.md).
+    ``max_motion_m`` / ``max_motion_deg`` limit it to frames taken standing still (a
+    :attr:`hold`)."""
+    hold: HoldConfig = field(default_factory=lambda: HoldConfig(enabled=False))
+    """Stand still and average frames where a noisy view almost registered (continuous
+    actions only; needs ``denoise``). Off by default."""
     verifier: GeometryVerifierConfig = field(default_factory=GeometryVerifierConfig)
     """Eq. 7-8 weights and tau."""
     localizer: LastMeterLocalizerConfig = field(default_factory=LastMeterLocalizerConfig)
@@ -173,5 +180,14 @@ class AgentConfig:
             raise ConfigError(
                 f"AgentConfig.planner.turn_angle_deg = {turn} differs from actions.turn_deg = "
                 f"{self.actions.turn_deg}: set ActionConfig.turn_deg (one setting for the turn)"
+            )
+        if (
+            self.hold.enabled
+            and self.denoise.enabled
+            and self.denoise.previous_frames < self.hold.frames
+        ):
+            raise ConfigError(
+                f"AgentConfig: hold.frames = {self.hold.frames} needs denoise.previous_frames >= "
+                f"{self.hold.frames} (got {self.denoise.previous_frames}) to average the held frames"
             )
         self.planner_config()  # the planner's own checks (e.g. body radius < safe radius)

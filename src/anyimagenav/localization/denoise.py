@@ -24,6 +24,7 @@ computed from them, stay exactly as they were.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, replace
 from typing import Any
@@ -73,6 +74,14 @@ class FrameDenoiserConfig:
     coarser than the newest frame does (its depth over the newest frame's, times the
     focal-length ratio): a frame taken from farther away, magnified into the newest,
     blurs the texture registration needs. None uses every consistent pixel."""
+    max_motion_m: float | None = None
+    """Previous frames taken farther than this (by their poses) from the newest are not
+    used. With ``max_motion_deg``, a small value limits the filter to frames taken
+    standing still (:mod:`anyimagenav.navigation.hold`), which align exactly. None:
+    no limit."""
+    max_motion_deg: float | None = None
+    """Previous frames whose heading differs from the newest by more than this are not
+    used (None: no limit)."""
 
     def __post_init__(self) -> None:
         if self.previous_frames < 0:
@@ -87,6 +96,10 @@ class FrameDenoiserConfig:
             raise ConfigError("FrameDenoiserConfig.min_overlap must be in [0, 1]")
         if self.max_magnification is not None and not self.max_magnification >= 1:
             raise ConfigError("FrameDenoiserConfig.max_magnification must be >= 1 or None")
+        for name in ("max_motion_m", "max_motion_deg"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"FrameDenoiserConfig.{name} must be >= 0 or None, got {value}")
         if not self.max_shift_px > 0 or not self.min_phase_response >= 0:
             raise ConfigError(
                 "FrameDenoiserConfig needs max_shift_px > 0 and min_phase_response >= 0"
@@ -167,6 +180,10 @@ class FrameDenoiser:
         skipped: list[str] = []
         used = 0
         for prev in previous:
+            moved = self._moved(prev, observation)
+            if moved:
+                skipped.append(f"step {prev.step}: {moved}")
+                continue
             warped, valid, why = self._warp(prev, observation, grey)
             if warped is None:
                 skipped.append(f"step {prev.step}: {why}")
@@ -181,6 +198,22 @@ class FrameDenoiser:
         return DenoiseOutcome(out, noise, used, float(count.mean()), tuple(skipped))
 
     # -- internals -----------------------------------------------------------------------
+
+    def _moved(self, prev: Observation, cur: Observation) -> str:
+        """Why ``prev`` was taken too far from ``cur`` (``max_motion_*``), or ""."""
+        cfg = self.config
+        a, b = prev.world_from_cam, cur.world_from_cam
+        if cfg.max_motion_m is not None:
+            d = float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
+            if d > cfg.max_motion_m:
+                return f"taken {d:.2f} m away"
+        if cfg.max_motion_deg is not None:
+            # The angle of the relative rotation (trace formula), in degrees.
+            c = (float(np.trace(a[:3, :3].T @ b[:3, :3])) - 1.0) / 2.0
+            ang = math.degrees(math.acos(min(1.0, max(-1.0, c))))
+            if ang > cfg.max_motion_deg:
+                return f"turned {ang:.1f} deg away"
+        return ""
 
     def _rays(self, k: CameraIntrinsics) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """(1, W) and (H, 1) normalised ray coordinates x/z, y/z of ``k``'s pixel centres."""

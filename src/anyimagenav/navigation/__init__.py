@@ -12,6 +12,7 @@ outcome (DESIGN.md section 7):
 * :class:`ApproachController` (drive onto the estimate, align -> :class:`ApproachOutcome`);
 * :class:`StuckMonitor` (stuck detection and bounded recoveries);
 * :class:`ScanScheduler` (look-around, scans, revisits -> :class:`FallbackOutcome`);
+* :class:`HoldScheduler` (stand still and average frames where a noisy view almost registered);
 * :class:`MotionAdapter` (the only place that knows discrete from continuous actions);
 * :class:`BlockedCells` and :class:`Costmap` (the blocked-cell layer and planning on it).
 
@@ -41,6 +42,7 @@ from anyimagenav.navigation.cascade import (
 )
 from anyimagenav.navigation.costmap import BlockedCells, Costmap, disk_mask
 from anyimagenav.navigation.events import Event, EventKind
+from anyimagenav.navigation.hold import HoldConfig, HoldScheduler
 from anyimagenav.navigation.motion import ActionConfig, ActionMode, MotionAdapter
 from anyimagenav.navigation.scan import (
     ExploreConfig,
@@ -86,6 +88,8 @@ __all__ = [
     "ForwardSample",
     "GeometryGuard",
     "GoalEstimate",
+    "HoldConfig",
+    "HoldScheduler",
     "MotionAdapter",
     "PlacementStatus",
     "ScanScheduler",

@@ -325,6 +325,7 @@ class CascadeController(Generic[E]):
         scanning: bool,
         has_estimate: bool,
         place: Callable[[LocalizationResult, float], E | None] | None = None,
+        fresh_view: bool = False,
     ) -> CascadeOutcome[E]:
         """One cascade step.
 
@@ -339,12 +340,15 @@ class CascadeController(Generic[E]):
             place: Turns an accepted localization and its S_conf into the caller's
                 estimate (None: refused); with it, a localization ends as
                 ``NEW_ESTIMATE``, ``REFUSED`` or ``NOT_KEPT`` instead of ``LOCALIZED``.
+            fresh_view: The newest frame is a new image of a view verified before (the
+                average of frames taken standing still): without an estimate, verify
+                now, whatever the gate, the cadence and the seen-view rule say.
         """
         cfg = self.config
         idle: CascadeOutcome[E] = CascadeOutcome(CascadeStatus.IDLE)
         if self.guard.cooling_down(step) or len(memory) < memory.config.short_m:
             return idle
-        if not has_estimate:
+        if not has_estimate and not fresh_view:
             if scanning:
                 # While scanning, verify every few steps whatever the gate says: the
                 # scan exists because this place looked relevant.
@@ -353,13 +357,13 @@ class CascadeController(Generic[E]):
                 self._last_scan_verify = step
             elif not gate_open or step < self._cooldown_until:
                 return idle
-        else:
+        elif has_estimate:
             if not self.refiner.config.enabled:
                 return idle
             if step - self._last_refine_step < cfg.refine_every_steps:
                 return idle
             self._last_refine_step = step
-        if not has_estimate and self._seen_before(memory):
+        if not has_estimate and not fresh_view and self._seen_before(memory):
             return idle
         if self.guard.exhausted:
             if not has_kind(notes, EventKind.BUDGET_EXHAUSTED):

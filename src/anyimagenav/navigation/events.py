@@ -35,6 +35,7 @@ class EventKind(enum.Enum):
     ARRIVAL_REJECTED = "arrival_rejected"
     HEADING_CORRECTED = "heading_corrected"
     SCAN_STARTED = "scan_started"
+    HOLD_STARTED = "hold_started"
     REVISIT = "revisit"
     COLLISION = "collision"
     RECOVERY = "recovery"

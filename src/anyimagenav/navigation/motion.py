@@ -105,6 +105,16 @@ class MotionAdapter:
             return MoveBy(0.0, float(np.clip(angle_rad, -lim, lim)))
         return DiscreteAction.TURN_LEFT if angle_rad >= 0 else DiscreteAction.TURN_RIGHT
 
+    def hold_still(self) -> AgentAction:
+        """Stay where the robot is for one frame (continuous only: ``MoveBy(0, 0)``).
+
+        Raises:
+            ConfigError: Discrete actions have no such action.
+        """
+        if not self.continuous:
+            raise ConfigError("MotionAdapter.hold_still: discrete actions cannot hold still")
+        return MoveBy(0.0, 0.0)
+
     def turn_step(self) -> AgentAction:
         """One scan increment to the left (a look-around turn)."""
         return self.turn(self.turn_step_rad)
