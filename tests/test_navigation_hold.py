@@ -61,6 +61,20 @@ def test_no_hold_on_clean_frames_far_misses_or_when_it_cannot() -> None:
     assert any_miss.consider(XY, 0.0, rejected(0), noisy=True, notes=[])
 
 
+def test_no_hold_while_frontiers_are_left_unless_asked() -> None:
+    h = HoldScheduler(HoldConfig(near_miss_inliers=None))
+    assert not h.consider(XY, 0.0, None, noisy=True, notes=[], frontiers_left=True)
+    assert h.consider(XY, 0.0, None, noisy=True, notes=[], frontiers_left=False)
+    anytime = HoldScheduler(HoldConfig(near_miss_inliers=None, after_frontiers=False))
+    assert anytime.consider(XY, 0.0, None, noisy=True, notes=[], frontiers_left=True)
+
+
+def test_the_agent_holds_only_after_the_frontiers_ran_out_by_default() -> None:
+    hold = HoldConfig(frames=3, near_miss_inliers=None)
+    steps = _run_noisy("continuous", "standard", hold)
+    assert not any(e.kind is EventKind.HOLD_STARTED for r, _ in steps for e in r.events)
+
+
 def test_holds_are_spaced_and_bounded() -> None:
     h = HoldScheduler(HoldConfig(frames=1, spacing_m=0.25, spacing_deg=20.0, max_holds=3))
 
@@ -136,7 +150,8 @@ def _run_noisy(
 def test_the_agent_holds_still_after_a_noisy_rejection_and_verifies_the_average() -> None:
     from anyimagenav.actions import MoveBy
 
-    steps = _run_noisy("continuous", "standard", HoldConfig(frames=3, near_miss_inliers=None))
+    hold = HoldConfig(frames=3, near_miss_inliers=None, after_frontiers=False)
+    steps = _run_noisy("continuous", "standard", hold)
     started = [i for i, (r, _) in enumerate(steps) if any(e.kind is EventKind.HOLD_STARTED for e in r.events)]  # fmt: skip
     assert started, "no hold started"
     i = started[0]
@@ -148,7 +163,8 @@ def test_the_agent_holds_still_after_a_noisy_rejection_and_verifies_the_average(
 
 @pytest.mark.parametrize(("mode", "noise"), [("continuous", None), ("discrete", "standard")])
 def test_no_hold_on_clean_frames_or_with_discrete_actions(mode: str, noise: str | None) -> None:
-    steps = _run_noisy(mode, noise, HoldConfig(frames=3, near_miss_inliers=None), steps=10)
+    hold = HoldConfig(frames=3, near_miss_inliers=None, after_frontiers=False)
+    steps = _run_noisy(mode, noise, hold, steps=10)
     assert not any(e.kind is EventKind.HOLD_STARTED for r, _ in steps for e in r.events)
     assert all(r.denoise_frames == 0 for r, _ in steps)
 

@@ -160,3 +160,14 @@ def test_goal_like_places_are_revisited_closer_to_what_they_saw() -> None:
     sched = ScanScheduler(ExploreConfig(look_around=False))
     sched.note_view(np.array([0.0, 0.0]), 0.9, 0.0, np.full((30, 30), 12.0, np.float32))
     np.testing.assert_allclose(sched.best_unscanned_place(), [5.0, 0.0], atol=1e-9)
+
+
+def test_frontiers_exhausted_once_a_revisit_or_viewpoint_starts() -> None:
+    sched = ScanScheduler(ExploreConfig(look_around=False))
+    assert not sched.frontiers_exhausted
+    sched.revisits = 1
+    assert sched.frontiers_exhausted
+    sched.reset()
+    assert not sched.frontiers_exhausted
+    sched.coverage_visits = 2
+    assert sched.frontiers_exhausted

@@ -52,7 +52,13 @@ class HoldConfig:
     inliers, for backends that report them (``extras["inliers"]``); chance matches of
     an unrelated view reach about 6. None: hold after any rejection (backends that do
     not report inliers are treated so)."""
-    max_holds: int = 12
+    after_frontiers: bool = True
+    """Hold only once the frontiers have run out (the agent revisits goal-like places
+    and covers viewpoints, :class:`~anyimagenav.navigation.scan.ScanScheduler`): while
+    exploring, a hold costs steps at views that mostly do not show the goal and changes
+    the path of episodes that would have succeeded; the episodes that explore
+    everything without registering the goal are the ones that need it."""
+    max_holds: int = 40
     """Holds per episode."""
     spacing_m: float = 0.25
     """No second hold within this distance ..."""
@@ -117,6 +123,7 @@ class HoldScheduler:
         *,
         noisy: bool,
         notes: list[Event],
+        frontiers_left: bool = False,
     ) -> bool:
         """After a rejected verification: start a hold here? (True: started).
 
@@ -126,9 +133,13 @@ class HoldScheduler:
             verification: The rejected verification (its backend diagnostics).
             noisy: Whether the frame is noisy enough for averaging to help.
             notes: A ``HOLD_STARTED`` event is appended when a hold starts.
+            frontiers_left: Whether the agent is still exploring frontiers (no hold
+                then, with ``after_frontiers``).
         """
         cfg = self.config
         if not (cfg.enabled and self.can_hold and noisy) or self.holding:
+            return False
+        if cfg.after_frontiers and frontiers_left:
             return False
         if len(self.holds) >= cfg.max_holds:
             return False

@@ -179,6 +179,12 @@ class ScanScheduler:
         self._views: list[tuple[float, tuple[float, float]]] = []
         self._no_frontier_turns = 0
 
+    @property
+    def frontiers_exhausted(self) -> bool:
+        """Whether the frontiers ran out at least once in this episode (a revisit or a
+        viewpoint of the coverage was started)."""
+        return self.revisits + self.coverage_visits > 0
+
     # ------------------------------------------------------------------ scans
     def note_view(
         self,
