@@ -328,8 +328,12 @@ class AnyImageNavAgent:
         rec.note_verification(out.verify_called, out.verification)
         rec.note_localization(out.localize_called, out.localization)
         rejected = out.status is CascadeStatus.REJECTED and self._estimate is None
-        if rejected:  # almost registered under noise: stand still and average a few frames?
-            self.holds.consider(xy, rec.agent_yaw_rad, out.verification, noisy=self._noisy, notes=rec.events, frontiers_left=not self.scans.frontiers_exhausted)  # fmt: skip
+        if rejected:  # a noisy view: stand still and average a few frames? (off by default)
+            exploring = not self.scans.frontiers_exhausted
+            self.holds.consider(
+                xy, rec.agent_yaw_rad, out.verification, noisy=self._noisy, notes=rec.events,
+                frontiers_left=exploring,
+            )  # fmt: skip
         if rejected and self.state is NavState.EXPLORE:
             if self.scans.start_scan(xy, "the gate opened here", rec.events):
                 self._enter_scan()
