@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -607,3 +608,46 @@ def test_yaw_fallback_for_a_vertical_optical_axis() -> None:
     pose[:3, 2] = [0.0, 0.0, -1.0]  # camera z (optical axis) straight down
     pose[:3, 1] = np.cross(pose[:3, 2], pose[:3, 0])  # camera y (image down) = z x x
     assert abs(heading_of(pose)) < 1e-12
+
+
+@pytest.mark.parametrize("fallback", [True, False])
+def test_nothing_left_to_explore_stops_at_the_best_registration(fallback: bool) -> None:
+    # The backend registers the goal at (-1.5, -1.5); the arrival check there fails and
+    # later registrations of that place are refused. The robot is then carried to
+    # (1, 1) (its pose says so); with no frontier left (every frontier is "too small")
+    # it drives back to the registered place and stops there, unconfirmed, instead of
+    # where it stands (with the fallback off).
+    from anyimagenav.navigation import EvidenceConfig
+
+    world = FakeWorld((0.0, 0.0, math.pi), GOAL)
+    explore = ExploreConfig(
+        look_around_turns=12, frontier_min_size_m=1e3, max_revisits=0, max_coverage_places=0,
+        no_frontier_turns=2,
+    )  # fmt: skip
+    agent = make_agent(FakeGeometry(cam_pose(-1.5, -1.5, 0.3)), explore=explore, max_steps=150)
+    agent = AnyImageNavAgent(
+        replace(agent.config, evidence=EvidenceConfig(enabled=fallback)),
+        feature_backend=FakeFeatures(), geometry_backend=FakeGeometry(cam_pose(-1.5, -1.5, 0.3)),
+    )  # fmt: skip
+    agent.reset(goal_rgb(), K)
+    obs, carried = world.observe(), False
+    for _ in range(150):
+        action = agent.act(obs)
+        if action is DiscreteAction.STOP:
+            break
+        obs = world.step(action)
+        if not carried and agent.arrival.rejected_xy:
+            world.x, world.y, carried = 1.0, 1.0, True
+            obs = world.observe()
+    assert action is DiscreteAction.STOP and carried
+    near_wrong = math.hypot(world.x + 1.5, world.y + 1.5)
+    if fallback:
+        assert agent.stop_reason is StopReason.BEST_ESTIMATE
+        assert EventKind.BEST_ESTIMATE in kinds(agent)
+        assert near_wrong < 0.1
+        best = agent.evidence.best()
+        assert best is not None and math.dist(best.xy, (-1.5, -1.5)) < 1e-9
+    else:
+        assert agent.stop_reason is StopReason.NOTHING_TO_EXPLORE
+        assert EventKind.BEST_ESTIMATE not in kinds(agent)
+        assert math.hypot(world.x - 1.0, world.y - 1.0) < 0.1

@@ -171,3 +171,22 @@ def test_frontiers_exhausted_once_a_revisit_or_viewpoint_starts() -> None:
     assert not sched.frontiers_exhausted
     sched.coverage_visits = 2
     assert sched.frontiers_exhausted
+
+
+def test_a_place_reached_without_a_scan_is_not_revisited_again() -> None:
+    """Reached, but a scan was made near the agent already: the place is used up (it
+    used to be chosen again and again, spending every revisit on it in a few steps)."""
+    cm = costmap()
+    sched = ScanScheduler(ExploreConfig(look_around_turns=12, revisit_spacing_m=0.75))
+    sched.scans.append((1.0, 0.5))  # an earlier scan beside the agent
+    sched.note_view(np.array([1.9, 0.5]), 0.9)  # 0.9 m from that scan
+    sched.note_view(np.array([3.0, 3.0]), 0.6)
+    here = np.array([1.5, 0.5])  # within frontier_reached_m of the place, 0.5 m from the scan
+    cm.begin_step(here)
+    notes: list = []
+    out = sched.no_frontier(here, 0.0, cm, notes)
+    assert out.status is FallbackStatus.FOLLOW and out.target_xy is not None
+    np.testing.assert_array_equal(out.target_xy, [3.0, 3.0])  # the next place, not the same
+    assert sched.revisits == 2
+    assert sched.best_unscanned_place() is not None  # (3, 3) still pending
+    assert (1.9, 0.5) in sched.scans

@@ -94,6 +94,7 @@ class AnyImageNavAgent:
         self.guard, self.cascade, self.costmap = p.guard, p.cascade, p.costmap
         self.approach, self.arrival, self.stuck = p.approach, p.arrival, p.stuck
         self.scans, self.denoiser, self.holds = p.scans, p.denoiser, p.holds
+        self.evidence = p.evidence
         self._modes: dict[NavState, _Mode] = {
             NavState.LOOK_AROUND: self._look_around,
             NavState.EXPLORE: lambda xy, yaw, rec: None,
@@ -126,6 +127,7 @@ class AnyImageNavAgent:
         for step in (self.cascade, self.costmap, self.approach, self.arrival, self.stuck, self.holds):  # fmt: skip
             step.reset()
         self.scans.reset()
+        self.evidence.reset()
         self.trace: list[StepRecord] = []
         """One :class:`StepRecord` per :meth:`act` call of the current episode (diagnostics)."""
         self.state = NavState.LOOK_AROUND if self.config.explore.look_around else NavState.EXPLORE
@@ -137,6 +139,7 @@ class AnyImageNavAgent:
         self._estimate: GoalEstimate | None = None
         self._last_action: AgentAction | None = None
         self._noisy = False
+        self._last_resort: bool | None = None  # None: not tried; True: driving to it
 
     @property
     def estimate(self) -> GoalEstimate | None:
@@ -275,6 +278,10 @@ class AnyImageNavAgent:
             self._enter_scan()
             rec.states.append(NavState.LOOK_AROUND)
         elif out.status is FallbackStatus.GIVE_UP:
+            if self._last_resort is None and self._pursue_best_estimate(rec):
+                action = self._approach(xy, yaw, rec)
+                if action is not None:
+                    return action
             return self._stop(StopReason.STUCK if self.was_stuck else StopReason.NOTHING_TO_EXPLORE)
         return self.motion.turn_step()
 
@@ -295,6 +302,8 @@ class AnyImageNavAgent:
         if out.status is ApproachStatus.GIVE_UP:
             self._drop_estimate(rec, out.reason)
             return None
+        if self._last_resort:  # nothing left to explore: stop on the best guess, unchecked
+            return self._stop(StopReason.BEST_ESTIMATE)
         if self.approach.heading_corrected:  # confirmed before the correcting turn
             return self._stop(_STOP_FOR[ArrivalVerdict.CONFIRMED])
         check = self.arrival.check(
@@ -317,6 +326,7 @@ class AnyImageNavAgent:
     # ------------------------------------------------------------------ the cascade
     def _run_cascade(self, xy: Vec, rec: StepRecord) -> None:
         def place(loc: LocalizationResult, s_conf: float) -> GoalEstimate | None:
+            self.evidence.note(loc, s_conf, self._t)
             refused = self.arrival.was_rejected_near
             return goal_estimate(loc, s_conf, self._t, self.costmap, rec.events, self.config.target, refused=refused)  # fmt: skip
 
@@ -346,8 +356,25 @@ class AnyImageNavAgent:
                 self.state = NavState.APPROACH
             self.stuck.cancel()
             self.holds.cancel()
+            if self._last_resort:  # a new estimate: its arrival is checked again
+                self._last_resort = False
 
     # ------------------------------------------------------------------ transitions
+    def _pursue_best_estimate(self, rec: StepRecord) -> bool:
+        """Nothing left to explore: pursue the best-supported registration (once)."""
+        self._last_resort = False
+        best = self.evidence.best()
+        if best is None:
+            return False
+        est = goal_estimate(best.localization, best.s_conf, self._t, self.costmap, rec.events, self.config.target)  # fmt: skip
+        if est is None:
+            return False
+        self._estimate, self._last_resort = est, True
+        self.approach.new_estimate(replaced=False, restart_alignment=True)
+        rec.events.append(Event(EventKind.BEST_ESTIMATE, f"nothing left to explore: driving to the best-supported registration ({best.support} within {self.evidence.config.cluster_radius_m:g} m, S_conf {best.s_conf:.3f}, step {best.step})"))  # fmt: skip
+        self.state = NavState.APPROACH
+        return True
+
     def _enter_scan(self) -> None:
         self.state = NavState.LOOK_AROUND
         self.cascade.restart_scan_clock(self._t)
@@ -357,6 +384,8 @@ class AnyImageNavAgent:
         if self._estimate is not None:
             self.cascade.drop(self._estimate.s_conf)
         self._estimate = None
+        if self._last_resort:
+            self._last_resort = False
         self.state = NavState.EXPLORE
 
     def _stop(self, reason: StopReason) -> AgentAction:

@@ -29,6 +29,7 @@ from anyimagenav.navigation import (
     ScanScheduler,
     StuckMonitor,
 )
+from anyimagenav.navigation.evidence import GoalEvidence
 from anyimagenav.navigation.hold import HoldScheduler
 from anyimagenav.planning.fmm import FMMPlanner, FMMPlannerConfig
 from anyimagenav.planning.safe_fmm import SafeFMMPlanner
@@ -48,6 +49,7 @@ class AgentParts:
     memory: KeyframeMemory
     denoiser: FrameDenoiser
     holds: HoldScheduler
+    evidence: GoalEvidence
     occupancy: OccupancyMap
     explorer: Explorer
     motion: MotionAdapter
@@ -109,6 +111,7 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
         # The long window is judged by the thresholds of the aligner that will align it.
         memory=KeyframeMemory(cfg.keyframes, alignment=localizer.aligner.config),
         denoiser=FrameDenoiser(cfg.denoise),
+        evidence=GoalEvidence(cfg.evidence),
         holds=HoldScheduler(cfg.hold, can_hold=motion.continuous and cfg.denoise.enabled),
         occupancy=occupancy,
         explorer=Explorer(cfg),

@@ -23,6 +23,7 @@ from anyimagenav.mapping.occupancy import OccupancyMapConfig
 from anyimagenav.mapping.relevance import RelevanceGateConfig, RelevanceMapConfig
 from anyimagenav.navigation.approach import ApproachConfig
 from anyimagenav.navigation.cascade import CascadeConfig
+from anyimagenav.navigation.evidence import EvidenceConfig
 from anyimagenav.navigation.hold import HoldConfig
 from anyimagenav.navigation.motion import ActionConfig, ActionMode
 from anyimagenav.navigation.scan import ExploreConfig
@@ -37,6 +38,7 @@ __all__ = [
     "ApproachConfig",
     "BackendsConfig",
     "CascadeConfig",
+    "EvidenceConfig",
     "ExploreConfig",
     "HoldConfig",
     "StuckConfig",
@@ -116,6 +118,9 @@ class AgentConfig:
     """Last-meter driving and heading alignment."""
     stuck: StuckConfig = field(default_factory=StuckConfig)
     """Stuck detection and recovery."""
+    evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
+    """With nothing left to explore, drive to the best-supported registration of the
+    episode and stop there instead of where the agent stands."""
     max_steps: int = 500
     """Step budget: STOP is returned at this step at the latest (habitat-lab ImageNav: 500)."""
     body_radius_m: float = 0.18

@@ -31,7 +31,10 @@ class StopReason(str, enum.Enum):
     STUCK = "stuck"
     """Recoveries exhausted, or nothing left to explore after being stuck."""
     NOTHING_TO_EXPLORE = "nothing to explore"
-    """No frontier and no place left to revisit."""
+    """No frontier and no place left to revisit (and no registration to fall back on)."""
+    BEST_ESTIMATE = "best estimate (nothing left to explore)"
+    """Nothing left to explore: stopped at the best-supported registration of the
+    episode, unconfirmed (:class:`~anyimagenav.navigation.evidence.GoalEvidence`)."""
 
     def __str__(self) -> str:
         return str(self.value)

@@ -12,6 +12,7 @@ outcome (DESIGN.md section 7):
 * :class:`ApproachController` (drive onto the estimate, align -> :class:`ApproachOutcome`);
 * :class:`StuckMonitor` (stuck detection and bounded recoveries);
 * :class:`ScanScheduler` (look-around, scans, revisits -> :class:`FallbackOutcome`);
+* :class:`GoalEvidence` (every registration; the best-supported one when nothing is left);
 * :class:`HoldScheduler` (stand still and average frames where a noisy view almost registered);
 * :class:`MotionAdapter` (the only place that knows discrete from continuous actions);
 * :class:`BlockedCells` and :class:`Costmap` (the blocked-cell layer and planning on it).
@@ -42,6 +43,7 @@ from anyimagenav.navigation.cascade import (
 )
 from anyimagenav.navigation.costmap import BlockedCells, Costmap, disk_mask
 from anyimagenav.navigation.events import Event, EventKind
+from anyimagenav.navigation.evidence import EvidenceConfig, GoalEvidence, GoalSighting
 from anyimagenav.navigation.hold import HoldConfig, HoldScheduler
 from anyimagenav.navigation.motion import ActionConfig, ActionMode, MotionAdapter
 from anyimagenav.navigation.scan import (
@@ -82,12 +84,15 @@ __all__ = [
     "Costmap",
     "Event",
     "EventKind",
+    "EvidenceConfig",
     "ExploreConfig",
     "FallbackOutcome",
     "FallbackStatus",
     "ForwardSample",
     "GeometryGuard",
     "GoalEstimate",
+    "GoalEvidence",
+    "GoalSighting",
     "HoldConfig",
     "HoldScheduler",
     "MotionAdapter",

@@ -36,6 +36,7 @@ class EventKind(enum.Enum):
     HEADING_CORRECTED = "heading_corrected"
     SCAN_STARTED = "scan_started"
     HOLD_STARTED = "hold_started"
+    BEST_ESTIMATE = "best_estimate"
     REVISIT = "revisit"
     COLLISION = "collision"
     RECOVERY = "recovery"

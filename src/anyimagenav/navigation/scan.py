@@ -330,20 +330,27 @@ class ScanScheduler:
                 self._revisit = None
                 if self._scan_here(xy, notes):
                     return FallbackOutcome(FallbackStatus.SCAN)
+                self._used_up(target)
                 continue
             plan = costmap.plan(xy, yaw, target, notes)
             if plan is not None and plan.ok and plan.reached:
                 self._revisit = None
                 if self._scan_here(xy, notes):
                     return FallbackOutcome(FallbackStatus.SCAN)
+                self._used_up(target)
                 continue
             if plan is None or not plan.ok:
-                self.scans.append((float(target[0]), float(target[1])))  # give it up
+                self._used_up(target)  # give it up
                 self._revisit = None
                 continue
             self._no_frontier_turns = 0
             return FallbackOutcome(FallbackStatus.FOLLOW, plan, target)
         return None
+
+    def _used_up(self, target: NDArray[np.float64]) -> None:
+        # Reached without a scan (one was made near the agent already) or unreachable:
+        # the place must not be chosen again, or every revisit goes to it.
+        self.scans.append((float(target[0]), float(target[1])))
 
     def _scan_here(self, xy: NDArray[np.float64], notes: list[Event]) -> bool:
         if not self.start_scan(xy, "revisiting a goal-like place", notes, revisit=True):
