@@ -109,7 +109,7 @@ class GoalEvidence:
         if not cfg.enabled or not self.sightings:
             return None
         xy = np.array([s.xy for s in self.sightings])
-        dist = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+        dist = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=-1)
         support = (dist <= cfg.cluster_radius_m).sum(axis=1)
         keys = [(int(support[i]), s.s_conf, s.step) for i, s in enumerate(self.sightings)]
         i = max(range(len(keys)), key=keys.__getitem__)

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.errors import ConfigError
+from anyimagenav.geometry.transforms import wrap_angle
 from anyimagenav.localization.verifier import VerificationResult
 from anyimagenav.navigation._checks import check_positive
 from anyimagenav.navigation.events import Event, EventKind
@@ -149,7 +150,7 @@ class HoldScheduler:
                 return False
         tol = math.radians(cfg.spacing_deg)
         for hx, hy, hyaw in self.holds:
-            dyaw = abs((yaw_rad - hyaw + math.pi) % (2 * math.pi) - math.pi)
+            dyaw = abs(float(wrap_angle(yaw_rad - hyaw)))
             if math.hypot(xy[0] - hx, xy[1] - hy) < cfg.spacing_m and dyaw < tol:
                 return False
         self.holds.append((float(xy[0]), float(xy[1]), float(yaw_rad)))
