@@ -185,3 +185,93 @@ def test_incremental_dilation_matches_full_dilation() -> None:
     full = traversable_from_obstacles(occ.obstacles, 0.18 / 0.05)
     np.testing.assert_array_equal(occ.traversable, full)
     assert not occ.traversable.all()
+
+
+def _hits_at(occ: OccupancyMap, x: float, y0: float, y1: float) -> NDArray[np.int32]:
+    """Hit counts of the cells on the line x = const, y in [y0, y1]."""
+    ys = np.arange(y0, y1, 0.05) + 0.025
+    cells = occ.spec.world_to_cell(np.stack([np.full_like(ys, x), ys], 1))
+    return np.asarray(occ.obstacle_hits[cells[:, 0], cells[:, 1]])
+
+
+def test_a_phantom_wall_fades_when_the_robot_looks_through_it() -> None:
+    # A wall mapped 1.5 m ahead (as a drifting odometry leaves one) while the real
+    # wall stands 2.5 m ahead: every frame that sees the real wall through the
+    # phantom halves its hit counts, so it is gone after log2(hits) frames, and
+    # the real wall and the dilation stay exact.
+    from anyimagenav.mapping.occupancy import traversable_from_obstacles
+
+    phantom: list[Box] = [(1.51, 1.6, -0.5, 0.5, 0.0, 2.0)]
+    real: list[Box] = [(2.51, 2.6, -0.5, 0.5, 0.0, 2.0)]
+    pose = level_pose(0.0, 0.0, 0.0)
+    occ = OccupancyMap(spec=SPEC)
+    occ.update(make_obs(pose, render_depth(pose, K, phantom), K))
+    r, c = cell(occ.spec, 1.525, 0.0)
+    n0 = int(occ.obstacle_hits[r, c])
+    assert occ.obstacles[r, c] and n0 >= 2
+    frames = 0
+    while occ.obstacles[r, c]:
+        occ.update(make_obs(pose, render_depth(pose, K, real), K))
+        frames += 1
+        assert frames < 20
+    assert frames == n0.bit_length()  # halved until below one hit
+    assert not _hits_at(occ, 1.525, -0.3, 0.3).any()
+    assert occ.obstacles[cell(occ.spec, 2.525, 0.0)]
+    full = traversable_from_obstacles(occ.obstacles, 0.18 / 0.05)
+    np.testing.assert_array_equal(occ.traversable, full)
+
+    keep = OccupancyMap(OccupancyMapConfig(clear_free_space=False), spec=SPEC)
+    keep.update(make_obs(pose, render_depth(pose, K, phantom), K))
+    for _ in range(frames):
+        keep.update(make_obs(pose, render_depth(pose, K, real), K))
+    assert keep.obstacles[r, c]
+
+
+def test_clearing_keeps_an_overhang_the_band_cannot_see_under() -> None:
+    # A table top (0.6-0.9 m, no legs) 1.5-2.0 m ahead, first mapped from above
+    # (its whole top is hit), then seen level: rays pass under it to the wall
+    # behind, but each column's nearest band point is the table's front, so the
+    # cells under the top are not cleared, however often the robot looks.
+    table: list[Box] = [(1.51, 2.0, -0.4, 0.4, 0.6, 0.9), (3.01, 3.1, -2.0, 2.0, 0.0, 2.0)]
+    k = CameraIntrinsics.from_hfov(128, 96, 90.0)  # fine enough to hit every top cell
+    occ = OccupancyMap(spec=SPEC)
+    above = look_at(np.array([0.0, 0.0, 1.6]), np.array([1.75, 0.0, 0.9]))
+    occ.update(make_obs(above, render_depth(above, k, table), k))
+    r0, c0 = cell(occ.spec, 1.625, -0.35)
+    r1, c1 = cell(occ.spec, 1.975, 0.35)
+    under = np.zeros(occ.spec.shape, dtype=bool)
+    under[r0 : r1 + 1, c0 : c1 + 1] = True  # the top behind its front cells
+    deep = under & occ.obstacles
+    assert deep.sum() >= 30
+    for x in (0.0, -0.3, -0.5, -0.3, 0.0):
+        pose = level_pose(x, 0.0, 0.0)
+        occ.update(make_obs(pose, render_depth(pose, k, table), k))
+    np.testing.assert_array_equal(occ.obstacles[deep], True)
+    assert occ.obstacles[cell(occ.spec, 3.025, 0.0)]
+
+
+def test_the_footprint_is_cleared_and_cells_hit_this_frame_are_kept() -> None:
+    occ = OccupancyMap(spec=SPEC)
+    wall: list[Box] = [(1.01, 1.1, -1.0, 1.0, 0.0, 2.0)]
+    pose = level_pose(0.0, 0.0, 0.0)
+    occ.update(make_obs(pose, render_depth(pose, K, wall), K))
+    assert occ.obstacles[cell(occ.spec, 1.025, 0.0)]
+    # the robot now stands on the mapped wall (the odometry says so): the cells
+    # within footprint_clear_m of the camera are emptied
+    there = level_pose(1.05, 0.0, math.pi)
+    occ.update(make_obs(there, render_depth(there, K, []), K))
+    assert not occ.obstacles[cell(occ.spec, 1.025, 0.0)]
+    assert not occ.obstacles[cell(occ.spec, 1.025, 0.1)]  # 0.1 m <= 0.12 m
+    assert occ.obstacles[cell(occ.spec, 1.025, 0.3)]  # outside the footprint, behind the camera
+    # a wall the same frame hits is never cleared by the frame's own rays
+    same = OccupancyMap(spec=SPEC)
+    for _ in range(5):
+        same.update(make_obs(pose, render_depth(pose, K, wall), K))
+    assert same.obstacles[cell(same.spec, 1.025, 0.0)]
+
+
+def test_clearing_config_is_checked() -> None:
+    with pytest.raises(ConfigError, match="clear_margin_m"):
+        OccupancyMapConfig(clear_margin_m=-0.1)
+    with pytest.raises(ConfigError, match="footprint_clear_m"):
+        OccupancyMapConfig(footprint_clear_m=float("nan"))

@@ -12,7 +12,17 @@ Each :meth:`OccupancyMap.update` lifts the depth image to world points
    column, cast on the grid from the camera up to that column's observed
    range (capped at ``max_range_m``) and stopped at the first obstacle cell
    (obstacle shadowing).
-3. derives the *traversable* grid: obstacles dilated by the agent radius;
+3. *clears* obstacle evidence that this frame contradicts, as the ROS costmap's
+   obstacle layer does (``clear_free_space``): in each sampled image column the
+   cells between the distance where the column's view covers the whole body
+   band and the column's nearest point in the band (less ``clear_margin_m``)
+   are seen empty at every height the body occupies, and their hit counts are
+   halved (cells hit in this frame are kept). The robot's own footprint
+   (``footprint_clear_m`` around the camera) is empty too. Obstacles seen once
+   through depth noise, and walls mapped where a drifting odometry placed them
+   earlier, so fade when the robot looks through them or stands on them;
+   without clearing they cut the robot's own free space into pieces.
+4. derives the *traversable* grid: obstacles dilated by the agent radius;
    unknown (unexplored) cells count as traversable, as SemExp does, so the
    planner is optimistic about what it has not seen.
 
@@ -78,6 +88,16 @@ class OccupancyMapConfig:
     128 columns, which at 90 deg HFOV samples 5 m range every ~6 cm (one 5 cm cell)."""
     ray_step_cells: float = 0.5
     """Ray-marching step for the explored sweep, in cells."""
+    clear_free_space: bool = True
+    """Halve the hit counts of cells a frame sees empty across the whole body band
+    (ray-traced clearing, see the module docstring). False: obstacles are only ever
+    added."""
+    clear_margin_m: float = 0.1
+    """Cells within this of a column's nearest band point are not cleared by it."""
+    footprint_clear_m: float = 0.12
+    """Obstacles whose cell centres lie within this of the camera are removed at each
+    update: the body stands there. 0 disables. Keep it below the body radius (and
+    below it less the camera's offset from the body's centre)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -104,6 +124,10 @@ class OccupancyMapConfig:
             raise ConfigError("OccupancyMapConfig: need 0 <= min_depth_m < max_range_m")
         if not (math.isfinite(self.agent_radius_m) and self.agent_radius_m >= 0):
             raise ConfigError("OccupancyMapConfig.agent_radius_m must be finite and >= 0")
+        for name in ("clear_margin_m", "footprint_clear_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"OccupancyMapConfig.{name} must be finite and >= 0, got {v}")
         if self.min_obstacle_hits < 1 or (self.pixel_stride is not None and self.pixel_stride < 1):
             raise ConfigError("OccupancyMapConfig: min_obstacle_hits and pixel_stride must be >= 1")
 
@@ -173,8 +197,8 @@ class OccupancyMap:
     @property
     def traversable(self) -> NDArray[np.bool_]:
         """(rows, cols) bool: not within ``agent_radius_m`` of an obstacle (unknown = free)."""
-        # Obstacles are only ever added, so the dilation is kept up to date
-        # incrementally around new obstacle cells (see update()).
+        # The dilation is kept up to date incrementally around obstacle cells
+        # added or cleared (see update()).
         if self._traversable is None:
             self._traversable = _readonly(~self._blocked)
         return self._traversable
@@ -258,10 +282,12 @@ class OccupancyMap:
             & (height >= cfg.obstacle_min_height_m)
             & (height <= cfg.obstacle_max_height_m)
         )
+        hit_flat = np.zeros(0, dtype=np.int64)
         if is_obst.any():
             cells = spec.world_to_cell(pts[is_obst, :2])
             cells = cells[spec.contains(cells)]
             flat = np.unique(cells[:, 0] * spec.cols + cells[:, 1], return_counts=True)
+            hit_flat = flat[0]
             rr, cc = np.divmod(flat[0], spec.cols)
             before = self._hits[rr, cc] >= cfg.min_obstacle_hits
             self._hits[rr, cc] += flat[1].astype(np.int32)
@@ -270,6 +296,10 @@ class OccupancyMap:
                 self._obst[rr[new], cc[new]] = True
                 self._dilate_new(rr[new], cc[new])
                 self._traversable = None
+        if cfg.clear_free_space:
+            self._clear_seen_free(observation, pts, pix, d, height, floor_z, hit_flat)
+        if cfg.footprint_clear_m > 0:
+            self._clear_footprint(cam_xy, cfg.footprint_clear_m)
 
         # Explored sweep: one ray per image column, range = farthest valid point's
         # horizontal distance in that column (capped), shadowed by obstacle cells.
@@ -301,6 +331,126 @@ class OccupancyMap:
             )
         self.mark_explored_disk(cam_xy, max(cfg.agent_radius_m, cfg.cell_m))
         self.last_camera_xy = cam_xy
+
+    def _clear_seen_free(
+        self,
+        observation: Observation,
+        pts: NDArray[np.float64],
+        pix: NDArray[np.int64],
+        d: NDArray[np.float64],
+        height: NDArray[np.float64],
+        floor_z: float,
+        hit_flat: NDArray[np.int64],
+    ) -> None:
+        """Halve the hits of cells this frame sees empty across the body band.
+
+        Per sampled image column, a band point at horizontal distance x is seen
+        (and empty) when the column's vertical field of view covers the whole band
+        at x and x lies before the column's nearest point that could hide it: any
+        point in the band, or outside it on the camera's side (an overhang above a
+        camera that is above the band). Cells hit in this frame are kept.
+        """
+        cfg = self.config
+        spec = self.spec
+        pose = observation.world_from_cam
+        cam = pose[:3, 3]
+        cam_h = float(cam[2] - floor_z)
+        lo, hi = cfg.obstacle_min_height_m, cfg.obstacle_max_height_m
+        valid = d >= cfg.min_depth_m
+        if not valid.any():
+            return
+        cols_px = pix[:, 1]
+        ucols = np.unique(cols_px[valid])
+        horiz = np.hypot(pts[:, 0] - cam[0], pts[:, 1] - cam[1])
+        hides = valid & (height >= lo) & (height <= hi)
+        if cam_h > hi:
+            hides |= valid & (height > hi)
+        elif cam_h < lo:
+            hides |= valid & (height < lo)
+        # Nearest hiding point per column; columns without one are not cleared.
+        near = np.full(observation.width, np.inf)
+        np.minimum.at(near, cols_px[hides], horiz[hides])
+        reach = np.minimum(near[ucols], cfg.max_range_m) - cfg.clear_margin_m
+        # Where the column's top and bottom rows cover the band.
+        k = observation.intrinsics
+        u = ucols + 0.5
+        x_cam = (u - k.cx) / k.fx
+        rays = []
+        for v in (0.5, observation.height - 0.5):
+            r = np.stack([x_cam, np.full_like(x_cam, (v - k.cy) / k.fy), np.ones_like(x_cam)], 1)
+            rays.append(r @ pose[:3, :3].T)
+        slope = [r[:, 2] / np.maximum(np.hypot(r[:, 0], r[:, 1]), 1e-9) for r in rays]
+        s_lo, s_hi = np.minimum(slope[0], slope[1]), np.maximum(slope[0], slope[1])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            need_lo = np.where(cam_h <= lo, 0.0, np.where(s_lo < 0, (cam_h - lo) / -s_lo, np.inf))
+            need_hi = np.where(cam_h >= hi, 0.0, np.where(s_hi > 0, (hi - cam_h) / s_hi, np.inf))
+        start = np.maximum(need_lo, need_hi)
+        use = np.isfinite(reach) & (reach > start)
+        if not use.any():
+            return
+        mid = (x_cam[use], np.zeros(int(use.sum())), np.ones(int(use.sum())))
+        dirs = (np.stack(mid, 1) @ pose[:3, :3].T)[:, :2]
+        norm = np.linalg.norm(dirs, axis=1)
+        ok = norm > 1e-6
+        dirs, start, reach = dirs[ok] / norm[ok, None], start[use][ok], reach[use][ok]
+        if dirs.shape[0] == 0:
+            return
+        step = cfg.ray_step_cells * cfg.cell_m
+        t = np.arange(0.0, float(reach.max()) + step, step)
+        inside = (t[None, :] >= start[:, None]) & (t[None, :] <= reach[:, None])
+        xs = cam[0] + dirs[:, 0, None] * t[None, :]
+        ys = cam[1] + dirs[:, 1, None] * t[None, :]
+        cells = spec.world_to_cell(np.stack([xs[inside], ys[inside]], axis=1))
+        cells = cells[spec.contains(cells)]
+        if cells.shape[0] == 0:
+            return
+        flat = np.unique(cells[:, 0] * spec.cols + cells[:, 1])
+        if hit_flat.size:
+            flat = flat[~np.isin(flat, hit_flat, assume_unique=True)]
+        rr, cc = np.divmod(flat, spec.cols)
+        has = self._hits[rr, cc] > 0
+        self._halve(rr[has], cc[has])
+
+    def _halve(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
+        if rows.size == 0:
+            return
+        self._hits[rows, cols] >>= 1
+        gone = self._obst[rows, cols] & (self._hits[rows, cols] < self.config.min_obstacle_hits)
+        if gone.any():
+            self._obst[rows[gone], cols[gone]] = False
+            self._redilate(rows[gone], cols[gone])
+            self._traversable = None
+
+    def _clear_footprint(self, xy: NDArray[np.float64], radius_m: float) -> None:
+        mask = disk_mask(self.spec, xy, radius_m)
+        if mask is None:
+            return
+        (r0, r1, c0, c1), m = mask
+        rr, cc = np.nonzero(m & (self._hits[r0:r1, c0:c1] > 0))
+        if rr.size == 0:
+            return
+        rr, cc = rr + r0, cc + c0
+        self._hits[rr, cc] = 0
+        gone = self._obst[rr, cc]
+        if gone.any():
+            self._obst[rr[gone], cc[gone]] = False
+            self._redilate(rr[gone], cc[gone])
+            self._traversable = None
+
+    def _redilate(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
+        """Recompute the blocked grid around removed obstacle cells."""
+        radius = _edge_radius_cells(self.config.agent_radius_m / self.config.cell_m)
+        spec = self.spec
+        n = math.floor(radius)
+        # Cells within n of a removed one may change; they depend on obstacles within 2n.
+        r0, r1 = max(0, int(rows.min()) - n), min(spec.rows, int(rows.max()) + n + 1)
+        c0, c1 = max(0, int(cols.min()) - n), min(spec.cols, int(cols.max()) + n + 1)
+        R0, R1 = max(0, r0 - n), min(spec.rows, r1 + n)
+        C0, C1 = max(0, c0 - n), min(spec.cols, c1 + n)
+        from scipy import ndimage
+
+        grown = ndimage.binary_dilation(self._obst[R0:R1, C0:C1], structure=disk_structure(radius))
+        self._blocked[r0:r1, c0:c1] = grown[r0 - R0 : r1 - R0, c0 - C0 : c1 - C0]
 
     def _dilate_new(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
         """OR the agent-radius disk around new obstacle cells into the blocked grid."""
