@@ -257,12 +257,22 @@ def test_the_footprint_is_cleared_and_cells_hit_this_frame_are_kept() -> None:
     occ.update(make_obs(pose, render_depth(pose, K, wall), K))
     assert occ.obstacles[cell(occ.spec, 1.025, 0.0)]
     # the robot now stands on the mapped wall (the odometry says so): the cells
-    # within footprint_clear_m of the camera are emptied
+    # within footprint_clear_m (default agent radius + one cell) are emptied
     there = level_pose(1.05, 0.0, math.pi)
     occ.update(make_obs(there, render_depth(there, K, []), K))
     assert not occ.obstacles[cell(occ.spec, 1.025, 0.0)]
-    assert not occ.obstacles[cell(occ.spec, 1.025, 0.1)]  # 0.1 m <= 0.12 m
+    assert not occ.obstacles[cell(occ.spec, 1.025, 0.2)]  # 0.2 m <= 0.18 + 0.05 m
     assert occ.obstacles[cell(occ.spec, 1.025, 0.3)]  # outside the footprint, behind the camera
+    # a wall seen later where the body has stood (the odometry drifted) is ignored
+    back = level_pose(0.0, 0.0, 0.0)
+    for _ in range(3):
+        occ.update(make_obs(back, render_depth(back, K, wall), K))
+    assert not occ.obstacles[cell(occ.spec, 1.025, 0.0)]
+    assert occ.obstacles[cell(occ.spec, 1.025, 0.3)]
+    off = OccupancyMap(OccupancyMapConfig(footprint_clear_m=0.0), spec=SPEC)
+    off.update(make_obs(pose, render_depth(pose, K, wall), K))
+    off.update(make_obs(there, render_depth(there, K, []), K))
+    assert off.obstacles[cell(off.spec, 1.025, 0.0)]
     # a wall the same frame hits is never cleared by the frame's own rays
     same = OccupancyMap(spec=SPEC)
     for _ in range(5):
