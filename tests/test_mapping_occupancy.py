@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numpy.typing import NDArray
 
 from anyimagenav.errors import ConfigError, ShapeError
@@ -285,3 +287,42 @@ def test_clearing_config_is_checked() -> None:
         OccupancyMapConfig(clear_margin_m=-0.1)
     with pytest.raises(ConfigError, match="footprint_clear_m"):
         OccupancyMapConfig(footprint_clear_m=float("nan"))
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0), st.floats(-math.pi, math.pi)),
+        min_size=2,
+        max_size=5,
+    ),
+    st.integers(0, 2**31 - 1),
+)
+def test_clearing_keeps_the_map_consistent(
+    poses: list[tuple[float, float, float]], seed: int
+) -> None:
+    # Whatever is seen from wherever (here a room whose boxes move between frames,
+    # the worst a drifting odometry can do), the incrementally kept traversable grid
+    # equals the full dilation of the obstacles, and no obstacle lies within the
+    # footprint of a camera position seen so far.
+    from anyimagenav.mapping.occupancy import traversable_from_obstacles
+
+    rng = np.random.default_rng(seed)
+    occ = OccupancyMap(spec=SPEC)
+    cfg = occ.config
+    for x, y, yaw in poses:
+        boxes: list[Box] = []
+        for _ in range(3):
+            cx, cy = rng.uniform(-2.5, 2.5, 2)
+            boxes.append((cx, cx + 0.3, cy, cy + 0.3, 0.0, float(rng.uniform(0.2, 1.5))))
+        pose = level_pose(x, y, yaw)
+        occ.update(make_obs(pose, render_depth(pose, K, boxes), K))
+    full = traversable_from_obstacles(occ.obstacles, cfg.agent_radius_m / cfg.cell_m)
+    np.testing.assert_array_equal(occ.traversable, full)
+    spec = occ.spec
+    ox, oy = spec.origin_xy_m
+    rr, cc = np.nonzero(occ.obstacles)
+    centres = np.stack([ox + (cc + 0.5) * spec.cell_m, oy + (rr + 0.5) * spec.cell_m], 1)
+    for x, y, _ in poses:
+        if centres.size:
+            assert np.hypot(centres[:, 0] - x, centres[:, 1] - y).min() > cfg.footprint_radius_m
