@@ -781,3 +781,51 @@ def test_matching_equals_the_partition_ratio_test(seed: int, n_a: int, n_b: int)
     want = _reference_matches(a, b, backend.config.ratio)
     assert [x.tolist() for x in got[:2]] == [x.tolist() for x in want[:2]]
     np.testing.assert_allclose(got[2], want[2], rtol=1e-5)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), n_a=st.integers(2, 60), n_b=st.integers(2, 60))
+def test_a_pair_smoothed_for_noise_uses_the_noisy_ratio(seed: int, n_a: int, n_b: int) -> None:
+    rng = np.random.default_rng(seed)
+    a = rng.random((n_a, 128)).astype(np.float32)
+    b = rng.random((n_b, 128)).astype(np.float32)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    assert WeightFreeGeometry().config.noisy_ratio is None  # measured, off by default
+    backend = WeightFreeGeometry(noisy_ratio=0.9)
+    cfg = backend.config
+    clean = backend._match_uncached(
+        _Features(np.zeros((n_a, 2)), a), _Features(np.zeros((n_b, 2)), b)
+    )
+    want_clean = _reference_matches(a, b, cfg.ratio)
+    assert clean[0].tolist() == want_clean[0].tolist()
+    smoothed = _Features(np.zeros((n_b, 2)), b, blur_px=1.0)
+    noisy = backend._match_uncached(_Features(np.zeros((n_a, 2)), a), smoothed)
+    assert noisy[0].tolist() == _reference_matches(a, b, 0.9)[0].tolist()
+    plain = WeightFreeGeometry(noisy_ratio=None)._match_uncached(
+        _Features(np.zeros((n_a, 2)), a), smoothed
+    )
+    assert plain[0].tolist() == want_clean[0].tolist()
+    with pytest.raises(ConfigError, match="noisy_ratio"):
+        WeightFreeGeometry(noisy_ratio=1.5)
+
+
+def test_noisy_ratio_keeps_a_match_the_clean_ratio_drops() -> None:
+    # a lies between b0 and b1 (orthogonal unit descriptors) so that
+    # d(a, b0) / d(a, b1) = 0.85: dropped at 0.8, kept at 0.9 once smoothed.
+    from scipy.optimize import brentq
+
+    def ratio_at(theta: float) -> float:
+        return math.sin(theta / 2) / math.sin((math.pi / 2 - theta) / 2)
+
+    theta = brentq(lambda t: ratio_at(t) - 0.85, 0.01, math.pi / 4)
+    b = np.zeros((2, 128), np.float32)
+    b[0, 0] = b[1, 1] = 1.0
+    a = np.zeros((2, 128), np.float32)
+    a[0, 0], a[0, 1] = math.cos(theta), math.sin(theta)
+    a[1, 5] = 1.0  # equidistant from both: never a match
+    backend = WeightFreeGeometry(noisy_ratio=0.9)
+    fa = _Features(np.zeros((2, 2)), a)
+    assert backend._match_uncached(fa, _Features(np.zeros((2, 2)), b))[0].size == 0
+    kept = backend._match_uncached(fa, _Features(np.zeros((2, 2)), b, blur_px=0.8))
+    assert kept[0].tolist() == [0] and kept[1].tolist() == [0]

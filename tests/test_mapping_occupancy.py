@@ -265,12 +265,11 @@ def test_the_footprint_is_cleared_and_cells_hit_this_frame_are_kept() -> None:
     assert not occ.obstacles[cell(occ.spec, 1.025, 0.0)]
     assert not occ.obstacles[cell(occ.spec, 1.025, 0.2)]  # 0.2 m <= 0.18 + 0.05 m
     assert occ.obstacles[cell(occ.spec, 1.025, 0.3)]  # outside the footprint, behind the camera
-    # a wall seen later where the body has stood (the odometry drifted) is ignored
+    # only where the body stands now counts: a wall seen again from elsewhere where
+    # the body stood before is mapped again (the present view is trusted)
     back = level_pose(0.0, 0.0, 0.0)
-    for _ in range(3):
-        occ.update(make_obs(back, render_depth(back, K, wall), K))
-    assert not occ.obstacles[cell(occ.spec, 1.025, 0.0)]
-    assert occ.obstacles[cell(occ.spec, 1.025, 0.3)]
+    occ.update(make_obs(back, render_depth(back, K, wall), K))
+    assert occ.obstacles[cell(occ.spec, 1.025, 0.0)]
     off = OccupancyMap(OccupancyMapConfig(footprint_clear_m=0.0), spec=SPEC)
     off.update(make_obs(pose, render_depth(pose, K, wall), K))
     off.update(make_obs(there, render_depth(there, K, []), K))
@@ -303,8 +302,7 @@ def test_clearing_keeps_the_map_consistent(
 ) -> None:
     # Whatever is seen from wherever (here a room whose boxes move between frames,
     # the worst a drifting odometry can do), the incrementally kept traversable grid
-    # equals the full dilation of the obstacles, and no obstacle lies within the
-    # footprint of a camera position seen so far.
+    # equals the full dilation of the obstacles.
     from anyimagenav.mapping.occupancy import traversable_from_obstacles
 
     rng = np.random.default_rng(seed)
@@ -319,10 +317,3 @@ def test_clearing_keeps_the_map_consistent(
         occ.update(make_obs(pose, render_depth(pose, K, boxes), K))
     full = traversable_from_obstacles(occ.obstacles, cfg.agent_radius_m / cfg.cell_m)
     np.testing.assert_array_equal(occ.traversable, full)
-    spec = occ.spec
-    ox, oy = spec.origin_xy_m
-    rr, cc = np.nonzero(occ.obstacles)
-    centres = np.stack([ox + (cc + 0.5) * spec.cell_m, oy + (rr + 0.5) * spec.cell_m], 1)
-    for x, y, _ in poses:
-        if centres.size:
-            assert np.hypot(centres[:, 0] - x, centres[:, 1] - y).min() > cfg.footprint_radius_m

@@ -17,9 +17,8 @@ Each :meth:`OccupancyMap.update` lifts the depth image to world points
    cells between the distance where the column's view covers the whole body
    band and the column's nearest point in the band (less ``clear_margin_m``)
    are seen empty at every height the body occupies, and their hit counts are
-   halved (cells hit in this frame are kept). The robot's path is empty too:
-   cells within ``footprint_clear_m`` of every camera position so far lose their
-   obstacles and ignore later hits. Obstacles seen once
+   halved (cells hit in this frame are kept). The cells the body stands on
+   (``footprint_clear_m`` around the camera) are emptied. Obstacles seen once
    through depth noise, and walls mapped where a drifting odometry placed them
    earlier, so fade when the robot looks through them or stands on them;
    without clearing they cut the robot's own free space into pieces.
@@ -96,13 +95,13 @@ class OccupancyMapConfig:
     clear_margin_m: float = 0.1
     """Cells within this of a column's nearest band point are not cleared by it."""
     footprint_clear_m: float | None = None
-    """Cells within this of every camera position so far are kept free: their obstacles
-    are removed and later hits on them are ignored. The body has stood there, and in
-    a static world a wall seen there later is the odometry's drift, not a wall. None:
-    ``agent_radius_m + cell_m``, the least that keeps the driven path traversable
-    (a cell is traversable at ``agent_radius_m`` plus half a cell from obstacles).
-    0 disables. Assumes the camera sits over the body's centre; a door closed behind
-    the robot is then learnt from the collision, not from the map."""
+    """Obstacles whose cell centres lie within this of the camera are removed at each
+    update: the body stands there now. None: ``agent_radius_m + cell_m``, the least
+    that keeps the cell the body stands on traversable (a cell is traversable at
+    ``agent_radius_m`` plus half a cell from obstacles). 0 disables. Assumes the
+    camera sits over the body's centre. Only the present position counts: a wall
+    seen later where the body stood long ago is kept, since the odometry the map
+    was drawn with has drifted since and the present view is the one to trust."""
 
     @property
     def footprint_radius_m(self) -> float:
@@ -176,7 +175,6 @@ class OccupancyMap:
         self._explored = np.zeros(shape, dtype=bool)
         self._blocked = np.zeros(shape, dtype=bool)  # obstacles dilated by the agent radius
         self._obst = np.zeros(shape, dtype=bool)  # hits >= min_obstacle_hits
-        self._visited = np.zeros(shape, dtype=bool)  # within the footprint of a past pose
         self._traversable: NDArray[np.bool_] | None = None  # cache of ~blocked
         self.last_camera_xy: NDArray[np.float64] | None = None
         """World (x, y) of the camera at the last update."""
@@ -257,13 +255,11 @@ class OccupancyMap:
             self._explored = np.zeros(new.shape, dtype=bool)
             self._blocked = np.zeros(new.shape, dtype=bool)
             self._obst = np.zeros(new.shape, dtype=bool)
-            self._visited = np.zeros(new.shape, dtype=bool)
         else:
             self._hits = embed(self._hits, old, new, 0)  # type: ignore[assignment]
             self._explored = embed(self._explored, old, new, False)  # type: ignore[assignment]
             self._blocked = embed(self._blocked, old, new, False)  # type: ignore[assignment]
             self._obst = embed(self._obst, old, new, False)  # type: ignore[assignment]
-            self._visited = embed(self._visited, old, new, False)  # type: ignore[assignment]
         self._spec = new
         self._traversable = None
 
@@ -306,8 +302,6 @@ class OccupancyMap:
         if is_obst.any():
             cells = spec.world_to_cell(pts[is_obst, :2])
             cells = cells[spec.contains(cells)]
-            if footprint > 0:
-                cells = cells[~self._visited[cells[:, 0], cells[:, 1]]]
             flat = np.unique(cells[:, 0] * spec.cols + cells[:, 1], return_counts=True)
             hit_flat = flat[0]
             rr, cc = np.divmod(flat[0], spec.cols)
@@ -446,7 +440,6 @@ class OccupancyMap:
         if mask is None:
             return
         (r0, r1, c0, c1), m = mask
-        self._visited[r0:r1, c0:c1] |= m
         rr, cc = np.nonzero(m & (self._hits[r0:r1, c0:c1] > 0))
         if rr.size == 0:
             return

@@ -128,6 +128,15 @@ class WeightFreeGeometryConfig:
     focal length before SIFT; None keeps its resolution (up to ``max_image_side_px``)."""
     ratio: float = 0.8
     """Lowe's ratio test on descriptor distances."""
+    noisy_ratio: float | None = None
+    """Lowe's ratio for a pair in which either image was smoothed for sensor noise
+    (``denoise``); None uses ``ratio``. Noise moves a correct match's descriptor
+    distance toward the second-nearest one's, so the clean-image ratio drops the
+    correct matches first. Measured on the development split's scenes (30 windows
+    of four frames 1.25 and 2 m behind the goal, exact odometry, habitat-like
+    noise): 12 of 30 registered at 0.8, 15 at 0.9; clean images are not smoothed,
+    so their matches are unchanged. The agent did not gain from 0.9 (development
+    split, standard noise: SR 0.883 -> 0.867, more geometry calls), so it is off."""
     mutual: bool = True
     """Keep only mutual nearest neighbours."""
     min_inliers: int = 12
@@ -224,6 +233,8 @@ class WeightFreeGeometryConfig:
             raise ConfigError(f"max_image_side_px must be >= 32, got {self.max_image_side_px}")
         if not 0.0 < self.ratio <= 1.0:
             raise ConfigError(f"ratio must be in (0, 1], got {self.ratio}")
+        if self.noisy_ratio is not None and not 0.0 < self.noisy_ratio <= 1.0:
+            raise ConfigError(f"noisy_ratio must be in (0, 1] or None, got {self.noisy_ratio}")
         if self.min_inliers < 6:
             raise ConfigError(f"min_inliers must be >= 6 (PnP + RANSAC), got {self.min_inliers}")
         if not self.ransac_reproj_px > 0:
@@ -576,7 +587,10 @@ class WeightFreeGeometry:
         top2 = sim.max(axis=1)
         d1 = np.sqrt(np.maximum(2.0 - 2.0 * s1, 0.0))
         d2 = np.sqrt(np.maximum(2.0 - 2.0 * top2, 0.0))
-        keep = d1 < self.config.ratio * d2
+        ratio = self.config.ratio
+        if self.config.noisy_ratio is not None and (a.blur_px > 0 or b.blur_px > 0):
+            ratio = self.config.noisy_ratio
+        keep = d1 < ratio * d2
         if back is not None:
             keep &= back[best] == rows
         return rows[keep], best[keep], s1[keep]
