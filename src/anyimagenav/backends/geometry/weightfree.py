@@ -136,7 +136,7 @@ class WeightFreeGeometryConfig:
     of four frames 1.25 and 2 m behind the goal, exact odometry, habitat-like
     noise): 12 of 30 registered at 0.8, 15 at 0.9; clean images are not smoothed,
     so their matches are unchanged. The agent did not gain from 0.9 (development
-    split, standard noise: SR 0.883 -> 0.867, more geometry calls), so it is off."""
+    split, standard noise: SR 0.867 -> 0.850, 63 -> 68 geometry calls), so it is off."""
     mutual: bool = True
     """Keep only mutual nearest neighbours."""
     min_inliers: int = 12
