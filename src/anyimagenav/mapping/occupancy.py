@@ -426,14 +426,7 @@ class OccupancyMap:
         self._halve(rr[has], cc[has])
 
     def _halve(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
-        if rows.size == 0:
-            return
-        self._hits[rows, cols] >>= 1
-        gone = self._obst[rows, cols] & (self._hits[rows, cols] < self.config.min_obstacle_hits)
-        if gone.any():
-            self._obst[rows[gone], cols[gone]] = False
-            self._redilate(rows[gone], cols[gone])
-            self._traversable = None
+        self._lower_hits(rows, cols, self._hits[rows, cols] >> 1)
 
     def _clear_footprint(self, xy: NDArray[np.float64], radius_m: float) -> None:
         mask = disk_mask(self.spec, xy, radius_m)
@@ -441,14 +434,19 @@ class OccupancyMap:
             return
         (r0, r1, c0, c1), m = mask
         rr, cc = np.nonzero(m & (self._hits[r0:r1, c0:c1] > 0))
-        if rr.size == 0:
+        self._lower_hits(rr + r0, cc + c0, np.zeros(rr.size, dtype=np.int32))
+
+    def _lower_hits(
+        self, rows: NDArray[np.int64], cols: NDArray[np.int64], hits: NDArray[np.int32]
+    ) -> None:
+        """Set lower hit counts; cells that fall below ``min_obstacle_hits`` stop being obstacles."""
+        if rows.size == 0:
             return
-        rr, cc = rr + r0, cc + c0
-        self._hits[rr, cc] = 0
-        gone = self._obst[rr, cc]
+        self._hits[rows, cols] = hits
+        gone = self._obst[rows, cols] & (hits < self.config.min_obstacle_hits)
         if gone.any():
-            self._obst[rr[gone], cc[gone]] = False
-            self._redilate(rr[gone], cc[gone])
+            self._obst[rows[gone], cols[gone]] = False
+            self._redilate(rows[gone], cols[gone])
             self._traversable = None
 
     def _redilate(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> None:
