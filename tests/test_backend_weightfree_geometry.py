@@ -213,6 +213,27 @@ def test_photometric_check_rejects_a_repeated_object() -> None:
     assert float(checked.extras["photometric_ncc"]) < 0.35  # the default gate is 0.7  # type: ignore[arg-type]
     np.testing.assert_array_equal(checked.world_from_cam[-1], np.eye(4))
     assert s_conf_from_scores(checked.attention_scores, checked.feature_scores) == 0.0
+    # The rejected pose is kept for diagnosis: the copy's, metres from the goal.
+    rejected = np.asarray(checked.extras["rejected_world_from_cam"])
+    assert rejected.shape == (4, 4)
+    pos, rot = pose_error(rejected, goal_pose)
+    assert pos > 1.0 and rot > 90.0
+
+
+def test_a_pose_rejected_for_too_few_inliers_is_kept_for_diagnosis(room: SyntheticRoom) -> None:
+    case = make_geometry_case(1, n_keyframes=4, image_size=SIZE, room=room)
+    accepted = WeightFreeGeometry().infer(list(case.views))
+    assert accepted.pose_valid[-1]
+    assert "rejected_world_from_cam" not in accepted.extras
+    n_inliers = int(accepted.extras["inliers"])  # type: ignore[call-overload]
+    strict = WeightFreeGeometry(min_inliers=n_inliers + 1).infer(list(case.views))
+    assert not strict.pose_valid[-1]
+    assert "fewer than min_inliers" in str(strict.extras["failure"])
+    np.testing.assert_array_equal(strict.world_from_cam[-1], np.eye(4))
+    # The same correspondences, the same pose: what the gate turned down was right.
+    rejected = np.asarray(strict.extras["rejected_world_from_cam"])
+    pos, rot = pose_error(rejected, case.world_from_cam[-1])
+    assert pos < 0.05 and rot < 1.0
 
 
 def test_competing_hypotheses_are_arbitrated_photometrically() -> None:
@@ -347,6 +368,7 @@ def test_textureless_goal_is_rejected_with_a_reason(
     pred = backend.infer([*case.views[:-1], blank])
     assert not pred.pose_valid[-1]  # type: ignore[index]
     assert "fewer than min_inliers" in str(pred.extras["failure"])
+    assert "rejected_world_from_cam" not in pred.extras  # no pose was found at all
     assert pred.intrinsics[-1].hfov_deg == pytest.approx(90.0)  # the fallback
 
 

@@ -345,8 +345,10 @@ class WeightFreeGeometry:
     ``inliers``, ``matches``, ``inliers_per_view``, ``matches_per_view``,
     ``photometric_ncc``, ``photometric_coverage``, ``hfov_deg``,
     ``hfov_estimated``, ``reproj_error_px``, ``confidence``, ``failure`` (None
-    or why the pose was rejected), ``pnp_method``, ``keyframes_used`` and
-    ``timing_ms``; with several query views, ``queries`` maps each query index
+    or why the pose was rejected), ``rejected_world_from_cam`` (only when a pose
+    was found and then rejected by ``min_inliers`` or the photometric check: the
+    (4, 4) goal camera it gave, for diagnosis; the prediction's own goal pose is
+    then the identity), ``pnp_method``, ``keyframes_used`` and ``timing_ms``; with several query views, ``queries`` maps each query index
     to its own diagnostics.
     """
 
@@ -702,8 +704,11 @@ class WeightFreeGeometry:
             width, height, cfg.fallback_hfov_deg
         )
 
-        def failed(reason: str) -> _QueryResult:
+        def failed(reason: str, rejected: PnPSolution | None = None) -> _QueryResult:
             diag["failure"] = reason
+            if rejected is not None:
+                # For diagnosis only: where the rejected pose put the goal camera.
+                diag["rejected_world_from_cam"] = invert_se3(rejected.cam_from_world)
             return _QueryResult(
                 None,
                 fallback_k,
@@ -731,7 +736,8 @@ class WeightFreeGeometry:
         if solution.n_inliers < cfg.min_inliers:
             self._record(diag, solution, src, n)
             return failed(
-                f"{solution.n_inliers} PnP inliers, fewer than min_inliers={cfg.min_inliers}"
+                f"{solution.n_inliers} PnP inliers, fewer than min_inliers={cfg.min_inliers}",
+                solution,
             )
 
         photo_factor = 1.0
@@ -786,10 +792,11 @@ class WeightFreeGeometry:
             if coverage < cfg.min_coverage:
                 return failed(
                     f"photometric check: warped keyframes cover {coverage:.2f} of the goal view "
-                    f"(< {cfg.min_coverage})"
+                    f"(< {cfg.min_coverage})",
+                    solution,
                 )
             if ncc < cfg.min_ncc:
-                return failed(f"photometric check: NCC {ncc:.2f} < min_ncc={cfg.min_ncc}")
+                return failed(f"photometric check: NCC {ncc:.2f} < min_ncc={cfg.min_ncc}", solution)
             # Eq. 7-8 input: the photometric agreement scales the confidence in [0.5, 1].
             photo_factor = 0.5 + 0.5 * min(1.0, (ncc - cfg.min_ncc) / (cfg.good_ncc - cfg.min_ncc))
         else:
