@@ -411,6 +411,8 @@ def test_bad_input(room: SyntheticRoom, backend: WeightFreeGeometry) -> None:
         {"denoise_target_grey": 0.0},
         {"noise_threshold_grey": -1.0},
         {"photometric_highpass_px": 0.0},
+        {"photometric_refine_from": 1.5},
+        {"photometric_refine_from": float("nan")},
     ],
 )
 def test_config_validation(options: dict[str, object]) -> None:
@@ -851,3 +853,121 @@ def test_noisy_ratio_keeps_a_match_the_clean_ratio_drops() -> None:
     assert backend._match_uncached(fa, _Features(np.zeros((2, 2)), b))[0].size == 0
     kept = backend._match_uncached(fa, _Features(np.zeros((2, 2)), b, blur_px=0.8))
     assert kept[0].tolist() == [0] and kept[1].tolist() == [0]
+
+
+def _goal_grey_64(goal: GeometryView) -> tuple[np.ndarray, CameraIntrinsics]:
+    import cv2
+
+    assert goal.intrinsics is not None
+    grey = cv2.cvtColor(np.ascontiguousarray(goal.rgb), cv2.COLOR_RGB2GRAY)
+    tw = 64
+    th = round(grey.shape[0] * tw / grey.shape[1])
+    small = cv2.resize(grey, (tw, th), interpolation=cv2.INTER_AREA).astype(np.float32) / 255
+    return small, goal.intrinsics.scaled(tw, th)
+
+
+def test_photometric_refinement_moves_an_imprecise_pose_toward_the_truth(
+    room: SyntheticRoom,
+) -> None:
+    """A right pose 18 cm off scores 0.40 (below ``min_ncc``); the coordinate ascent of
+    the NCC brings it within a few centimetres and scores it as the truth scores;
+    started at the truth it stays there."""
+    import cv2
+
+    case = make_geometry_case(4, n_keyframes=4, image_size=SIZE, room=room)
+    backend = WeightFreeGeometry()
+    sources = {k: backend._warp_source(case.views[k]) for k in range(4)}
+    goal_grey, target = _goal_grey_64(case.views[-1])
+    truth = np.linalg.inv(case.world_from_cam[-1])
+    at_truth = _pnp.photometric_scores(cv2, sources, truth, goal_grey, target, highpass_sigma=4.0)
+    assert at_truth[0] > 0.95  # measured 0.963
+    off = _pnp._small_motion(np.array([0.15, 0.0, 0.1, 0.0, 0.0, 0.0])) @ truth
+    before = _pnp.photometric_scores(cv2, sources, off, goal_grey, target, highpass_sigma=4.0)[0]
+    assert before < 0.5  # measured 0.398
+    pose, ncc, coverage = _pnp.refine_photometric(
+        cv2, sources, off, goal_grey, target, highpass_sigma=4.0
+    )
+    assert ncc > 0.95 and coverage > 0.5  # measured 0.967
+    pos, rot = pose_error(np.linalg.inv(pose), case.world_from_cam[-1])
+    assert pos < 0.06 and rot < 1.0  # measured 0.021 m, 0.53 deg (from 0.18 m)
+    still, ncc_still, _ = _pnp.refine_photometric(
+        cv2, sources, truth, goal_grey, target, highpass_sigma=4.0
+    )
+    assert ncc_still >= at_truth[0]  # it only climbs
+    assert pose_error(np.linalg.inv(still), case.world_from_cam[-1])[0] < 0.06
+
+
+@given(st.lists(st.floats(-0.3, 0.3, allow_nan=False), min_size=6, max_size=6))
+@settings(max_examples=50, deadline=None)
+def test_small_motion_is_a_rigid_transform(params: list[float]) -> None:
+    m = _pnp._small_motion(np.array(params))
+    np.testing.assert_allclose(m[:3, :3] @ m[:3, :3].T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(m[:3, :3]) == pytest.approx(1.0)
+    np.testing.assert_allclose(m[:3, 3], params[:3])
+    np.testing.assert_array_equal(m[3], [0.0, 0.0, 0.0, 1.0])
+    angle = math.degrees(math.acos(np.clip((np.trace(m[:3, :3]) - 1) / 2, -1, 1)))
+    assert angle == pytest.approx(math.degrees(float(np.linalg.norm(params[3:]))), abs=1e-6)
+
+
+def _pushed(backend: WeightFreeGeometry) -> WeightFreeGeometry:
+    """Every PnP pose pushed 12 cm off, as imprecise noisy keypoints leave a right pose."""
+    import dataclasses
+
+    push = _pnp._small_motion(np.array([0.1, 0.0, 0.06, 0.0, 0.0, 0.0]))
+    inner = backend._solve
+
+    def solve(*args, **kwargs):  # type: ignore[no-untyped-def]
+        sol, k = inner(*args, **kwargs)
+        if sol is None:
+            return sol, k
+        return dataclasses.replace(sol, cam_from_world=push @ sol.cam_from_world), k
+
+    backend._solve = solve  # type: ignore[method-assign]
+    return backend
+
+
+def _with_noisy_keyframes(views: list[GeometryView], seed: int = 7) -> list[GeometryView]:
+    import dataclasses
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for v in views:
+        if v.world_from_cam is not None:
+            noisy = np.clip(v.rgb + rng.normal(0, 25.5, v.rgb.shape), 0, 255).astype(np.uint8)
+            v = dataclasses.replace(v, rgb=noisy)
+        out.append(v)
+    return out
+
+
+def test_a_right_noisy_pose_short_of_min_ncc_is_refined_and_accepted(
+    room: SyntheticRoom,
+) -> None:
+    """Keyframes with habitat-like RGB noise and the PnP pose pushed 12 cm off: without
+    the refinement the photometric gate rejects the pose (NCC 0.59); with it (the
+    default) it is refined, accepted (0.95) and lies about a centimetre from the truth."""
+    case = make_geometry_case(4, n_keyframes=4, image_size=SIZE, room=room)
+    views = _with_noisy_keyframes(list(case.views))
+    plain = _pushed(WeightFreeGeometry(max_hypotheses=1, photometric_refine_from=None)).infer(views)
+    assert not plain.pose_valid[-1]
+    assert "photometric check" in str(plain.extras["failure"])
+    before = float(plain.extras["photometric_ncc"])  # type: ignore[arg-type]
+    assert 0.4 <= before < 0.7
+    refined = _pushed(WeightFreeGeometry(max_hypotheses=1)).infer(views)
+    assert refined.pose_valid[-1]
+    assert refined.extras["photometric_ncc_before_refinement"] == pytest.approx(before)
+    assert float(refined.extras["photometric_ncc"]) >= 0.85  # type: ignore[arg-type]
+    pos, rot = pose_error(refined.world_from_cam[-1], case.world_from_cam[-1])
+    assert pos < 0.05 and rot < 1.0
+    # Below the floor nothing is refined.
+    high = _pushed(WeightFreeGeometry(max_hypotheses=1, photometric_refine_from=0.69)).infer(views)
+    assert not high.pose_valid[-1] and "photometric_ncc_before_refinement" not in high.extras
+
+
+def test_a_clean_pose_short_of_min_ncc_is_never_refined(room: SyntheticRoom) -> None:
+    """On clean keyframes a low photometric score means a wrong pose: the same pushed
+    pose is rejected with the default settings and not refined."""
+    case = make_geometry_case(4, n_keyframes=4, image_size=SIZE, room=room)
+    pred = _pushed(WeightFreeGeometry(max_hypotheses=1)).infer(list(case.views))
+    assert not pred.pose_valid[-1]
+    assert 0.4 <= float(pred.extras["photometric_ncc"]) < 0.7  # type: ignore[arg-type]
+    assert "photometric_ncc_before_refinement" not in pred.extras

@@ -535,3 +535,78 @@ def photometric_scores(
     img, mask = _zbuffer(lin, z, val, size)
     ncc, coverage = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma, highpass_sigma)
     return ncc, coverage, per
+
+
+def _small_motion(params: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(4, 4) camera-frame motion: translation ``params[:3]`` (m), rotation vector
+    ``params[3:]`` (rad, Rodrigues)."""
+    out = np.eye(4)
+    theta = float(np.linalg.norm(params[3:]))
+    if theta > 0.0:
+        k = params[3:] / theta
+        kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+        out[:3, :3] = np.eye(3) + math.sin(theta) * kx + (1.0 - math.cos(theta)) * (kx @ kx)
+    out[:3, 3] = params[:3]
+    return out
+
+
+def refine_photometric(
+    cv2: Any,
+    sources: dict[int, WarpSource],
+    cam_from_world: NDArray[np.float64],
+    goal_grey: NDArray[np.float32],
+    target: CameraIntrinsics,
+    *,
+    step_m: float = 0.08,
+    step_rad: float = math.radians(1.5),
+    levels: int = 3,
+    highpass_sigma: float | None = None,
+) -> tuple[NDArray[np.float64], float, float]:
+    """Move a goal pose to where the warped keyframes agree best with the goal image.
+
+    Coordinate ascent of :func:`photometric_scores`' composite NCC over the six
+    camera-frame motions (three translations of ``step_m``, three rotations of
+    ``step_rad``), halving the steps ``levels`` times: a direct (photometric)
+    refinement of a pose whose keypoints were too imprecise to place it well.
+    It only climbs, so the returned NCC is never below the input pose's.
+
+    Args:
+        cv2: The OpenCV module.
+        sources: Keyframe index -> prepared :class:`WarpSource`.
+        cam_from_world: (4, 4) the starting pose (world -> goal camera).
+        goal_grey: (h, w) goal grey image in [0, 1] at ``target``'s size.
+        target: Goal intrinsics at the check's resolution.
+        step_m: First translation step, metres.
+        step_rad: First rotation step, radians.
+        levels: Step sizes tried (each half the previous).
+        highpass_sigma: As in :func:`photometric_scores`.
+
+    Returns:
+        ``(cam_from_world, ncc, coverage)`` of the best pose found.
+    """
+
+    def score(pose: NDArray[np.float64]) -> tuple[float, float]:
+        ncc, coverage, _ = photometric_scores(
+            cv2, sources, pose, goal_grey, target, highpass_sigma=highpass_sigma
+        )
+        return ncc, coverage
+
+    best = np.asarray(cam_from_world, np.float64)
+    best_ncc, best_cov = score(best)
+    steps = np.array([step_m] * 3 + [step_rad] * 3, np.float64)
+    for _ in range(max(0, levels)):
+        improved = True
+        passes = 0
+        while improved and passes < 3:
+            improved, passes = False, passes + 1
+            for axis in range(6):
+                for sign in (1.0, -1.0):
+                    delta = np.zeros(6)
+                    delta[axis] = sign * steps[axis]
+                    pose = _small_motion(delta) @ best
+                    ncc, cov = score(pose)
+                    if ncc > best_ncc:
+                        best, best_ncc, best_cov, improved = pose, ncc, cov, True
+                        break
+        steps = steps / 2.0
+    return best, best_ncc, best_cov

@@ -75,6 +75,7 @@ from anyimagenav.backends.geometry._pnp import (
     PnPSolution,
     WarpSource,
     photometric_scores,
+    refine_photometric,
     refine_pose,
     refine_pose_and_focal,
     solve_pnp_ransac,
@@ -198,6 +199,16 @@ class WeightFreeGeometryConfig:
     under other lighting than the keyframes."""
     good_ncc: float = 0.95
     """NCC at which the photometric factor of the confidence saturates."""
+    photometric_refine_from: float | None = 0.4
+    """When the keyframes were smoothed for sensor noise (``denoise``), a pose whose
+    photometric NCC is at least this but below ``min_ncc`` is refined photometrically
+    before the gate: coordinate ascent of the NCC over small camera motions (8 cm /
+    1.5 deg, halved three times; ``_pnp.refine_photometric``), and judged on where it
+    ends. Noise leaves keypoints imprecise, so a right pose lands 0.1-0.4 m off and
+    scores 0.5-0.7 (measured on development scenes); on clean images a low score means
+    a wrong pose, and they are never refined: refining them too lost 3 of 60
+    development episodes to confident wrong registrations (docs/results.md, session
+    10). None: never."""
     min_coverage: float = 0.08
     """Reject when the warped keyframes cover less of the goal view than this."""
     hfov_grid_deg: tuple[float, ...] = (40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0, 110.0, 120.0)
@@ -262,6 +273,9 @@ class WeightFreeGeometryConfig:
             )
         if not 0.0 <= self.min_coverage < 1.0:
             raise ConfigError(f"min_coverage must be in [0, 1), got {self.min_coverage}")
+        floor = self.photometric_refine_from
+        if floor is not None and not (math.isfinite(floor) and -1.0 <= floor <= 1.0):
+            raise ConfigError(f"photometric_refine_from must be None or in [-1, 1], got {floor}")
         if not self.hfov_grid_deg or any(not 10.0 <= h <= 170.0 for h in self.hfov_grid_deg):
             raise ConfigError(
                 f"hfov_grid_deg must be non-empty, in [10, 170], got {self.hfov_grid_deg}"
@@ -657,6 +671,10 @@ class WeightFreeGeometry:
         t0 = time.perf_counter()
         kf_feats = {k: self._features(views[k].rgb) for k in keyframes}
         goal_blur = None
+        # Keyframes smoothed for sensor noise (their median smoothing > 0).
+        noisy_keyframes = bool(kf_feats) and (
+            float(np.median([f.blur_px for f in kf_feats.values()])) > 0
+        )
         if cfg.match_goal_blur and kf_feats:
             # Keyframes smoothed for sensor noise: smooth a sharper goal alike, so the
             # two are described at the same effective resolution.
@@ -776,9 +794,28 @@ class WeightFreeGeometry:
                     target,
                     highpass_sigma=cfg.photometric_highpass_px,
                 )
-                scored.append((ncc, coverage, per, cand))
+                scored.append((ncc, coverage, per, cand, chosen))
             best_i = max(range(len(scored)), key=lambda i: scored[i][0])
-            ncc, coverage, per, solution = scored[best_i]
+            ncc, coverage, per, solution, chosen = scored[best_i]
+            floor = cfg.photometric_refine_from
+            if (
+                floor is not None
+                and noisy_keyframes
+                and floor <= ncc < cfg.min_ncc
+                and coverage >= cfg.min_coverage
+            ):
+                pose, refined_ncc, refined_cov = refine_photometric(
+                    cv2,
+                    {k: sources[k] for k in chosen},
+                    solution.cam_from_world,
+                    goal_grey,
+                    target,
+                    highpass_sigma=cfg.photometric_highpass_px,
+                )
+                diag["photometric_ncc_before_refinement"] = ncc
+                if refined_ncc > ncc:
+                    solution = dataclasses.replace(solution, cam_from_world=pose)
+                    ncc, coverage = refined_ncc, refined_cov
             for k, value in per.items():
                 ncc_per_view[k] = value
             timing["photometric"] = 1e3 * (time.perf_counter() - t0)
@@ -786,7 +823,7 @@ class WeightFreeGeometry:
                 photometric_ncc=ncc,
                 photometric_coverage=coverage,
                 photometric_ncc_per_view=ncc_per_view,
-                hypotheses=[(c.n_inliers, round(v, 4)) for v, _, _, c in scored],
+                hypotheses=[(c.n_inliers, round(v, 4)) for v, _, _, c, _ in scored],
             )
             self._record(diag, solution, src, n)
             if coverage < cfg.min_coverage:
