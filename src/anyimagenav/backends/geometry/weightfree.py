@@ -813,6 +813,8 @@ class WeightFreeGeometry:
                     highpass_sigma=cfg.photometric_highpass_px,
                 )
                 diag["photometric_ncc_before_refinement"] = ncc
+                # The per-keyframe NCCs (the feature scores) stay those of the PnP pose,
+                # as measured (docs/results.md, session 10); only the composite moves.
                 if refined_ncc > ncc:
                     solution = dataclasses.replace(solution, cam_from_world=pose)
                     ncc, coverage = refined_ncc, refined_cov
