@@ -174,15 +174,41 @@ def run(
     sim = MeshSimulator(scene, sim_cfg, nthreads=1)
     render_times: list[float] = []
     inner_render = sim.render
+    inner_raw = sim.renderer.render
+    inner_observe = sim._observe
+    in_render = [False]
+    observing = [False]
 
     def render(*args: Any, **kwargs: Any) -> Any:
         t0 = time.perf_counter()
+        in_render[0] = True
         try:
             return inner_render(*args, **kwargs)
+        finally:
+            in_render[0] = False
+            render_times.append(time.perf_counter() - t0)
+
+    def observe(*args: Any, **kwargs: Any) -> Any:
+        observing[0] = True
+        try:
+            return inner_observe(*args, **kwargs)
+        finally:
+            observing[0] = False
+
+    def raw_render(*args: Any, **kwargs: Any) -> Any:
+        # With depth noise the simulator renders an observation with its renderer
+        # directly (not ``render``); the goal photo's render is not counted.
+        if in_render[0] or not observing[0]:
+            return inner_raw(*args, **kwargs)
+        t0 = time.perf_counter()
+        try:
+            return inner_raw(*args, **kwargs)
         finally:
             render_times.append(time.perf_counter() - t0)
 
     sim.render = render  # type: ignore[method-assign]
+    sim.renderer.render = raw_render  # type: ignore[method-assign]
+    sim._observe = observe  # type: ignore[method-assign]
 
     clock = StageClock()
     feature = TimedFeatures(
@@ -261,6 +287,7 @@ def run(
         "agent_step_mean_ms": statistics.fmean(step_ms),
         "agent_step_cpu_mean_ms": statistics.fmean(cpu_ms),
         "opencv_threads": opencv_threads,
+        "renders": len(render_ms),
         "render_median_ms": statistics.median(render_ms),
         "step_to_render_ratio": statistics.fmean(step_ms) / statistics.fmean(render_ms),
         "geometry_call_median_ms": statistics.median(geo_ms) if geo_ms else math.nan,

@@ -66,3 +66,15 @@ def test_timing_proxies_forward_calls() -> None:
     proxy = bench.TimedGeometry(Geometry(), clock)
     assert proxy.name == "fake" and proxy.infer([1, 2, 3]) == 3
     assert len(clock.calls["geometry"]) == 1
+
+
+def test_render_is_timed_with_and_without_sensor_noise() -> None:
+    """With depth noise the simulator renders observations through its renderer, not
+    ``render``: the render yardstick must count them as it does without noise (it
+    came out empty and the benchmark crashed), and not the goal photo."""
+    bench = _bench()
+    clean = bench.run(1, 3, 11, 0, config_spec='{"sim": {"noise": "clean"}}')
+    noisy = bench.run(1, 3, 11, 0, config_spec='{"sim": {"noise": "standard"}}')
+    assert clean["steps"] == noisy["steps"] == 6
+    assert noisy["renders"] == clean["renders"] > 0
+    assert noisy["render_median_ms"] > 0.0 and clean["render_median_ms"] > 0.0
