@@ -881,7 +881,7 @@ def test_photometric_refinement_moves_an_imprecise_pose_toward_the_truth(
     truth = np.linalg.inv(case.world_from_cam[-1])
     at_truth = _pnp.photometric_scores(cv2, sources, truth, goal_grey, target, highpass_sigma=4.0)
     assert at_truth[0] > 0.95  # measured 0.963
-    off = _pnp._small_motion(np.array([0.15, 0.0, 0.1, 0.0, 0.0, 0.0])) @ truth
+    off = _pnp._pose_from_rt(cv2, np.zeros(3), np.array([0.15, 0.0, 0.1])) @ truth
     before = _pnp.photometric_scores(cv2, sources, off, goal_grey, target, highpass_sigma=4.0)[0]
     assert before < 0.5  # measured 0.398
     pose, ncc, coverage = _pnp.refine_photometric(
@@ -900,7 +900,10 @@ def test_photometric_refinement_moves_an_imprecise_pose_toward_the_truth(
 @given(st.lists(st.floats(-0.3, 0.3, allow_nan=False), min_size=6, max_size=6))
 @settings(max_examples=50, deadline=None)
 def test_small_motion_is_a_rigid_transform(params: list[float]) -> None:
-    m = _pnp._small_motion(np.array(params))
+    """The refinement's steps: ``_pose_from_rt`` of (rotation vector, translation)."""
+    import cv2
+
+    m = _pnp._pose_from_rt(cv2, np.array(params[3:]), np.array(params[:3]))
     np.testing.assert_allclose(m[:3, :3] @ m[:3, :3].T, np.eye(3), atol=1e-12)
     assert np.linalg.det(m[:3, :3]) == pytest.approx(1.0)
     np.testing.assert_allclose(m[:3, 3], params[:3])
@@ -913,7 +916,9 @@ def _pushed(backend: WeightFreeGeometry) -> WeightFreeGeometry:
     """Every PnP pose pushed 12 cm off, as imprecise noisy keypoints leave a right pose."""
     import dataclasses
 
-    push = _pnp._small_motion(np.array([0.1, 0.0, 0.06, 0.0, 0.0, 0.0]))
+    import cv2
+
+    push = _pnp._pose_from_rt(cv2, np.zeros(3), np.array([0.1, 0.0, 0.06]))
     inner = backend._solve
 
     def solve(*args, **kwargs):  # type: ignore[no-untyped-def]

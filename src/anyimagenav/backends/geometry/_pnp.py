@@ -500,6 +500,7 @@ def photometric_scores(
     *,
     blur_sigma: float = 1.0,
     highpass_sigma: float | None = None,
+    per_view: bool = True,
 ) -> tuple[float, float, dict[int, float]]:
     """Warp keyframes into the goal view and correlate with the goal image.
 
@@ -512,6 +513,8 @@ def photometric_scores(
         blur_sigma: Smoothing of both images before correlating, pixels.
         highpass_sigma: Band-pass: subtract both images' masked blur of this
             sigma (pixels) before correlating; None keeps the low frequencies.
+        per_view: Also score each keyframe alone (False: the composite only,
+            and ``per_keyframe_ncc`` is empty).
 
     Returns:
         ``(ncc, coverage, per_keyframe_ncc)``: the z-buffered composite's
@@ -525,8 +528,9 @@ def photometric_scores(
     for idx, src in sources.items():
         lin, z, val = _splat(src, cam_from_world, target)
         parts.append((lin, z, val))
-        img, mask = _zbuffer(lin, z, val, size)
-        per[idx] = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma, highpass_sigma)[0]
+        if per_view:
+            img, mask = _zbuffer(lin, z, val, size)
+            per[idx] = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma, highpass_sigma)[0]
     if not parts:
         return 0.0, 0.0, per
     lin = np.concatenate([p[0] for p in parts])
@@ -535,19 +539,6 @@ def photometric_scores(
     img, mask = _zbuffer(lin, z, val, size)
     ncc, coverage = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma, highpass_sigma)
     return ncc, coverage, per
-
-
-def _small_motion(params: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(4, 4) camera-frame motion: translation ``params[:3]`` (m), rotation vector
-    ``params[3:]`` (rad, Rodrigues)."""
-    out = np.eye(4)
-    theta = float(np.linalg.norm(params[3:]))
-    if theta > 0.0:
-        k = params[3:] / theta
-        kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-        out[:3, :3] = np.eye(3) + math.sin(theta) * kx + (1.0 - math.cos(theta)) * (kx @ kx)
-    out[:3, 3] = params[:3]
-    return out
 
 
 def refine_photometric(
@@ -587,7 +578,7 @@ def refine_photometric(
 
     def score(pose: NDArray[np.float64]) -> tuple[float, float]:
         ncc, coverage, _ = photometric_scores(
-            cv2, sources, pose, goal_grey, target, highpass_sigma=highpass_sigma
+            cv2, sources, pose, goal_grey, target, highpass_sigma=highpass_sigma, per_view=False
         )
         return ncc, coverage
 
@@ -603,7 +594,7 @@ def refine_photometric(
                 for sign in (1.0, -1.0):
                     delta = np.zeros(6)
                     delta[axis] = sign * steps[axis]
-                    pose = _small_motion(delta) @ best
+                    pose = _pose_from_rt(cv2, delta[3:], delta[:3]) @ best
                     ncc, cov = score(pose)
                     if ncc > best_ncc:
                         best, best_ncc, best_cov, improved = pose, ncc, cov, True

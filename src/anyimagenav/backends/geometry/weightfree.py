@@ -671,15 +671,13 @@ class WeightFreeGeometry:
         t0 = time.perf_counter()
         kf_feats = {k: self._features(views[k].rgb) for k in keyframes}
         goal_blur = None
-        # Keyframes smoothed for sensor noise (their median smoothing > 0).
-        noisy_keyframes = bool(kf_feats) and (
-            float(np.median([f.blur_px for f in kf_feats.values()])) > 0
-        )
-        if cfg.match_goal_blur and kf_feats:
-            # Keyframes smoothed for sensor noise: smooth a sharper goal alike, so the
-            # two are described at the same effective resolution.
-            kf_blur = float(np.median([f.blur_px for f in kf_feats.values()]))
-            goal_blur = round(kf_blur, 2) if kf_blur > 0 else None
+        # The keyframes' median smoothing: > 0 when they were smoothed for sensor noise.
+        kf_blur = float(np.median([f.blur_px for f in kf_feats.values()])) if kf_feats else 0.0
+        noisy_keyframes = kf_blur > 0
+        if cfg.match_goal_blur and noisy_keyframes:
+            # Smooth a sharper goal alike, so the two are described at the same
+            # effective resolution.
+            goal_blur = round(kf_blur, 2)
         gf = self._features(goal.rgb, self._goal_scale(views, goal, keyframes), goal_blur)
         timing["features"] = 1e3 * (time.perf_counter() - t0)
 
