@@ -10,6 +10,7 @@ import pytest
 
 from anyimagenav.errors import ConfigError
 from anyimagenav.eval.suites import (
+    DEV2_SCENE_SEEDS,
     DEV_SCENE_SEEDS,
     SPLITS,
     SUITE_VERSION,
@@ -22,8 +23,9 @@ pytest.importorskip("open3d")
 
 
 def test_splits_are_disjoint_and_large_enough():
-    assert set(SPLITS) == {"dev", "test"}
+    assert set(SPLITS) == {"dev", "dev2", "test"}
     assert not set(DEV_SCENE_SEEDS) & set(TEST_SCENE_SEEDS)
+    assert not set(DEV2_SCENE_SEEDS) & (set(TEST_SCENE_SEEDS) | set(DEV_SCENE_SEEDS))
     assert len(DEV_SCENE_SEEDS) + len(TEST_SCENE_SEEDS) >= 20
     # Not the scenes the agent was developed on before the suite (seeds 0-4).
     assert min(DEV_SCENE_SEEDS + TEST_SCENE_SEEDS) > 4

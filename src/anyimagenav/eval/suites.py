@@ -33,6 +33,7 @@ from anyimagenav.eval.episode_set import EpisodeSet
 from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS, episode_record
 
 __all__ = [
+    "DEV2_SCENE_SEEDS",
     "DEV_SCENE_SEEDS",
     "SPLITS",
     "SUITE_VERSION",
@@ -49,8 +50,17 @@ DEV_SCENE_SEEDS: tuple[int, ...] = tuple(range(1000, 1012))
 """Scene seeds of the development split (tune on these)."""
 TEST_SCENE_SEEDS: tuple[int, ...] = tuple(range(2000, 2012))
 """Scene seeds of the test split (evaluate only, never tune)."""
-SPLITS: dict[str, tuple[int, ...]] = {"dev": DEV_SCENE_SEEDS, "test": TEST_SCENE_SEEDS}
-"""Split name -> scene seeds."""
+DEV2_SCENE_SEEDS: tuple[int, ...] = tuple(range(3000, 3012))
+"""Scene seeds of a second development split (tune on these too; added in session 11
+when the first one's clean episodes had saturated: 59 of 60 succeed there, so it no
+longer shows what fails)."""
+SPLITS: dict[str, tuple[int, ...]] = {
+    "dev": DEV_SCENE_SEEDS,
+    "dev2": DEV2_SCENE_SEEDS,
+    "test": TEST_SCENE_SEEDS,
+}
+"""Split name -> scene seeds. ``dev`` and ``dev2`` are for development, ``test`` for
+reporting only."""
 
 _DIFFICULTIES = ("easy", "medium", "hard")
 _DENSITIES: tuple[tuple[int, int], ...] = ((0, 1), (1, 3), (2, 4), (3, 5))
@@ -129,7 +139,7 @@ def generalization_suite(split: str, *, scenes: int | None = None) -> EpisodeSet
     default episode runner applies on top of the run's ``task`` settings.
 
     Args:
-        split: ``"dev"`` or ``"test"``.
+        split: ``"dev"``, ``"dev2"`` (development) or ``"test"`` (reporting only).
         scenes: Only the first ``scenes`` scenes of the split (a documented subset).
 
     Returns:
