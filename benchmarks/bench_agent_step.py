@@ -15,9 +15,9 @@ otherwise, one ray-casting thread), and times, in the same run:
   or busier machine),
 * the stages, by wrapping from outside the agent (no agent code is changed):
   the geometry backend's ``infer``, the feature backend's ``extract``, the
-  occupancy / relevance map updates and keyframe memory ("mapping"), the safe
-  planner's ``plan`` and ``distance_from`` ("planning"); the rest of ``act`` is
-  "other". Nested timed calls are counted once, in the innermost stage;
+  occupancy / relevance map updates, the odometry scan matching and keyframe
+  memory ("mapping"), the safe planner's ``plan`` and ``distance_from``
+  ("planning"); the rest of ``act`` is "other". Nested timed calls are counted once, in the innermost stage;
 * each guarded geometry call by kind (``verify`` on the short window, ``localize``
   on the long one, ``confirm`` at arrival): ``calls_<kind>`` and
   ``call_<kind>_median_ms`` in the JSON line.
@@ -110,6 +110,7 @@ def _instrument(agent: Any, clock: StageClock) -> None:
     """Time the agent's map updates and planner calls from outside (instance attributes)."""
     agent.occupancy.update = clock.wrap("mapping", agent.occupancy.update)
     agent.memory.add = clock.wrap("mapping", agent.memory.add)
+    agent.scan_matcher.correct = clock.wrap("mapping", agent.scan_matcher.correct)
     relevance = agent.relevance
     relevance.update = clock.wrap("mapping", relevance.update)
     planners = {id(agent.planner): agent.planner, id(agent.local_planner): agent.local_planner}

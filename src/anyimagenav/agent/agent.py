@@ -95,6 +95,7 @@ class AnyImageNavAgent:
         self.approach, self.arrival, self.stuck = p.approach, p.arrival, p.stuck
         self.scans, self.denoiser, self.holds = p.scans, p.denoiser, p.holds
         self.evidence = p.evidence
+        self.scan_matcher = p.scan_matcher
         self._modes: dict[NavState, _Mode] = {
             NavState.LOOK_AROUND: self._look_around,
             NavState.EXPLORE: lambda xy, yaw, rec: None,
@@ -122,7 +123,7 @@ class AnyImageNavAgent:
         self._reset_state()
 
     def _reset_state(self) -> None:
-        for part in (self.memory, self.denoiser, self.occupancy, self.refiner, self.explorer, self.guard):  # fmt: skip
+        for part in (self.memory, self.denoiser, self.occupancy, self.refiner, self.explorer, self.guard, self.scan_matcher):  # fmt: skip
             part.reset()
         for step in (self.cascade, self.costmap, self.approach, self.arrival, self.stuck, self.holds):  # fmt: skip
             step.reset()
@@ -189,9 +190,13 @@ class AnyImageNavAgent:
             raise ConfigError("AnyImageNavAgent.act: call reset(goal_image) first")
         obs = as_observation(observation, self._t + 1)
         self._t += 1
+        # Odometry drift: the frame is matched to the map and used at the corrected pose.
+        match = self.scan_matcher.correct(obs, self.occupancy)
+        obs = match.observation
         xy, yaw = obs.world_from_cam[:2, 3].copy(), heading_of(obs.world_from_cam)
         rec = StepRecord(step=self._t, state=self.state, agent_xy=(float(xy[0]), float(xy[1])))
         rec.agent_yaw_rad = yaw
+        rec.scan_match = match.status
         if self.state is NavState.STOP:  # stays stopped
             rec.close(DiscreteAction.STOP, None, 0, None, NavState.STOP)
             self.trace.append(rec)

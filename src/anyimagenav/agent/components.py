@@ -17,6 +17,7 @@ from anyimagenav.localization import GeometryVerifier, KeyframeMemory, LastMeter
 from anyimagenav.localization.denoise import FrameDenoiser
 from anyimagenav.localization.refiner import PoseRefiner
 from anyimagenav.mapping.occupancy import OccupancyMap
+from anyimagenav.mapping.scan_match import ScanMatcher
 from anyimagenav.navigation import (
     ApproachController,
     ArrivalCheck,
@@ -51,6 +52,7 @@ class AgentParts:
     holds: HoldScheduler
     evidence: GoalEvidence
     occupancy: OccupancyMap
+    scan_matcher: ScanMatcher
     explorer: Explorer
     motion: MotionAdapter
     guard: GeometryGuard
@@ -114,6 +116,7 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
         evidence=GoalEvidence(cfg.evidence),
         holds=HoldScheduler(cfg.hold, can_hold=motion.continuous and cfg.denoise.enabled),
         occupancy=occupancy,
+        scan_matcher=ScanMatcher(cfg.scan_match),
         explorer=Explorer(cfg),
         motion=motion,
         guard=guard,

@@ -21,6 +21,7 @@ from anyimagenav.localization.refiner import PoseRefinerConfig
 from anyimagenav.localization.verifier import GeometryVerifierConfig
 from anyimagenav.mapping.occupancy import OccupancyMapConfig
 from anyimagenav.mapping.relevance import RelevanceGateConfig, RelevanceMapConfig
+from anyimagenav.mapping.scan_match import ScanMatchConfig
 from anyimagenav.navigation.approach import ApproachConfig
 from anyimagenav.navigation.cascade import CascadeConfig
 from anyimagenav.navigation.evidence import EvidenceConfig
@@ -92,6 +93,10 @@ class AgentConfig:
     refiner: PoseRefinerConfig = field(default_factory=PoseRefinerConfig)
     """Eq. 10 refinement (off for the ablation)."""
     occupancy: OccupancyMapConfig = field(default_factory=OccupancyMapConfig)
+    scan_match: ScanMatchConfig = field(default_factory=ScanMatchConfig)
+    """Odometry drift correction: each frame is matched to the occupancy map before it
+    is fused, and every pose the agent uses is the corrected one
+    (:class:`~anyimagenav.mapping.scan_match.ScanMatcher`)."""
     """Obstacle / explored grids."""
     planner: SafeFMMPlannerConfig = field(
         default_factory=lambda: SafeFMMPlannerConfig(window_margin_m=2.0)

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from anyimagenav.actions import AgentAction, DiscreteAction, MoveBy
+from anyimagenav.mapping.scan_match import ScanMatchStatus
 from anyimagenav.navigation.events import Event
 
 if TYPE_CHECKING:
@@ -58,9 +59,11 @@ class StepRecord:
     states: list[NavState] = field(default_factory=list)
     """Every state visited within the step, in order (e.g. EXPLORE, VERIFY, LOCALIZE, APPROACH)."""
     agent_xy: tuple[float, float] = (0.0, 0.0)
-    """Agent (camera) position from the observation's pose."""
+    """Agent (camera) position from the observation's pose (after the odometry correction)."""
     agent_yaw_rad: float = 0.0
-    """Agent (camera) yaw."""
+    """Agent (camera) yaw (after the odometry correction)."""
+    scan_match: ScanMatchStatus | None = None
+    """What matching this frame to the map did to the odometry correction (None: not run)."""
     denoise_frames: int = 0
     """Previous frames averaged into this step's keyframe (0: the raw frame was kept)."""
     s_rel: float | None = None

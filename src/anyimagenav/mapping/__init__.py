@@ -1,5 +1,6 @@
 """Bird's-eye-view maps: the grid, occupancy / explored / traversable layers,
-the relevance map of Eq. 1-4, frontier extraction and a map picture.
+the relevance map of Eq. 1-4, frontier extraction, odometry drift correction by scan
+matching against the map, and a map picture.
 
 Grid convention: ``row = floor((y - oy)/cell_m)``, ``col = floor((x - ox)/cell_m)``
 with ``origin_xy_m = (ox, oy)`` the corner of cell (0, 0); see :mod:`anyimagenav.mapping.grid`.
@@ -29,6 +30,13 @@ from anyimagenav.mapping.relevance import (
     project_relevance,
     row_weighted_max,
 )
+from anyimagenav.mapping.scan_match import (
+    ScanMatchConfig,
+    ScanMatcher,
+    ScanMatchResult,
+    ScanMatchStatus,
+    planar_pose,
+)
 from anyimagenav.mapping.similarity import (
     best_match_and_mutual_nn,
     best_match_relevance,
@@ -49,6 +57,10 @@ __all__ = [
     "RelevanceGateConfig",
     "RelevanceMap",
     "RelevanceMapConfig",
+    "ScanMatchConfig",
+    "ScanMatchResult",
+    "ScanMatchStatus",
+    "ScanMatcher",
     "best_match_and_mutual_nn",
     "best_match_relevance",
     "calibrate_rays",
@@ -64,6 +76,7 @@ __all__ = [
     "heading_deviation_deg",
     "mutual_nn_fraction",
     "normalise_relevance",
+    "planar_pose",
     "positional_relevance",
     "project_relevance",
     "row_weighted_max",

@@ -283,18 +283,8 @@ class OccupancyMap:
         self.ensure_contains(cam_xy, cfg.max_range_m + 2 * cfg.cell_m)
         spec = self.spec
 
-        depth = observation.depth_m
+        pts, pix, d, height, in_range, is_obst = self._lift(observation, floor_z)
         stride = cfg.pixel_stride or max(1, math.ceil(observation.width / 128))
-        pts, pix = unproject_depth(depth, observation.intrinsics, pose, stride=stride)
-        d = depth[pix[:, 0], pix[:, 1]].astype(np.float64)
-        in_range = d >= cfg.min_depth_m
-        height = pts[:, 2] - floor_z
-        is_obst = (
-            in_range
-            & (d <= cfg.max_range_m)
-            & (height >= cfg.obstacle_min_height_m)
-            & (height <= cfg.obstacle_max_height_m)
-        )
         footprint = cfg.footprint_radius_m
         if footprint > 0:
             self._clear_footprint(cam_xy, footprint)
@@ -345,6 +335,50 @@ class OccupancyMap:
             )
         self.mark_explored_disk(cam_xy, max(cfg.agent_radius_m, cfg.cell_m))
         self.last_camera_xy = cam_xy
+
+    def _lift(
+        self, observation: Observation, floor_z: float
+    ) -> tuple[
+        NDArray[np.float64],
+        NDArray[np.intp],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+    ]:
+        """The frame's sampled points, pixels, depths, heights, valid and band masks."""
+        cfg = self.config
+        depth = observation.depth_m
+        stride = cfg.pixel_stride or max(1, math.ceil(observation.width / 128))
+        pts, pix = unproject_depth(
+            depth, observation.intrinsics, observation.world_from_cam, stride=stride
+        )
+        d = depth[pix[:, 0], pix[:, 1]].astype(np.float64)
+        in_range = d >= cfg.min_depth_m
+        height = pts[:, 2] - floor_z
+        is_obst = (
+            in_range
+            & (d <= cfg.max_range_m)
+            & (height >= cfg.obstacle_min_height_m)
+            & (height <= cfg.obstacle_max_height_m)
+        )
+        return pts, pix, d, height, in_range, is_obst
+
+    def band_points(self, observation: Observation) -> NDArray[np.float64]:
+        """(M, 2) world xy of the frame's points that :meth:`update` would mark as obstacles.
+
+        The same sampling, range and body band as :meth:`update`, at the frame's pose;
+        the map is not changed (scan matching uses it before fusing the frame).
+        """
+        if not isinstance(observation, Observation):
+            raise ShapeError("observation", "an anyimagenav.types.Observation", type(observation))
+        cfg = self.config
+        pose = observation.world_from_cam
+        floor_z = (
+            pose[2, 3] - cfg.camera_height_m if cfg.camera_height_m is not None else cfg.floor_z_m
+        )
+        pts, _, _, _, _, is_obst = self._lift(observation, floor_z)
+        return np.ascontiguousarray(pts[is_obst, :2])
 
     def _clear_seen_free(
         self,
