@@ -156,3 +156,17 @@ def test_a_thin_walls_far_face_is_not_matched_to_its_near_face():
         result = matcher.correct(obs, occ)
         assert result.status is not ScanMatchStatus.APPLIED, result
         assert np.array_equal(result.observation.world_from_cam, pose)
+
+
+def test_new_structure_beside_a_mapped_wall_does_not_pull_the_frame():
+    # A 2 m panel appears 7.5 cm in front of the far wall (x = 3.0) after the room was
+    # mapped (a door opened against it). Its points lie within the first pass's reach
+    # of the mapped wall; matching them too would shift the frame by 4 cm toward it.
+    matcher = ScanMatcher()
+    occ = mapped(matcher)
+    panel = [(2.915, 2.925, -1.0, 1.0, 0.0, 1.2)]
+    pose = level_pose(0.3, -0.4, 0.0)
+    obs = make_obs(pose, render_depth(pose, K, ROOM + panel), K)
+    result = matcher.correct(obs, occ)
+    assert result.status is not ScanMatchStatus.APPLIED, result
+    assert np.array_equal(result.observation.world_from_cam, pose)

@@ -217,16 +217,15 @@ class ScanMatcher:
         predicted = self._apply(observation)
         cell_m = self._cell_m = occupancy.config.cell_m
         all_pts = occupancy.band_points(predicted)
-        cam = predicted.world_from_cam[:2, 3].copy()
+        centre = predicted.world_from_cam[:2, 3].copy()  # the camera: rotations are about it
         if not occupancy.has_grid:
-            self._remember(all_pts, cell_m, cam)
+            self._remember(all_pts, cell_m, centre)
             return ScanMatchResult(predicted, ScanMatchStatus.NO_MAP)
         pts = self._thin(all_pts, cell_m)
         n = int(pts.shape[0])
-        centre = predicted.world_from_cam[:2, 3].copy()
         field = self._field(occupancy, pts, centre) if n >= cfg.min_points else None
         if field is None:
-            self._remember(all_pts, cell_m, cam)
+            self._remember(all_pts, cell_m, centre)
             status = (
                 ScanMatchStatus.TOO_FEW_POINTS if n < cfg.min_points else ScanMatchStatus.NO_MAP
             )
@@ -236,7 +235,7 @@ class ScanMatcher:
         near = self._near(field, pts, centre)
         n_near = int(near.sum())
         if n_near < max(cfg.min_points, cfg.min_overlap * n):
-            self._remember(all_pts, cell_m, cam)
+            self._remember(all_pts, cell_m, centre)
             return ScanMatchResult(predicted, ScanMatchStatus.LOW_OVERLAP, n_points=n)
         pts = pts[near]
         scores, yaws, offsets, res = self._scores(field, pts, centre)
@@ -249,7 +248,7 @@ class ScanMatcher:
         moved += np.array([offsets[k], offsets[j]]) * res
         close = self._near(field, moved, centre, within=1.0)
         if int(close.sum()) < cfg.min_points:
-            self._remember(all_pts, cell_m, cam)
+            self._remember(all_pts, cell_m, centre)
             return ScanMatchResult(predicted, ScanMatchStatus.LOW_OVERLAP, n_points=n)
         pts = pts[close]
         n_near = int(pts.shape[0])
@@ -257,14 +256,18 @@ class ScanMatcher:
         steps = offsets.size // 2
         before = float(scores[int(np.argmin(np.abs(yaws))), steps, steps])
         best = float(scores.max())
-        stats = {"score_before": before, "score_best": best, "n_points": n_near}
+        d_x = d_y = d_yaw = 0.0
         if best - before < cfg.min_gain:
-            self._remember(all_pts, cell_m, cam)
-            return ScanMatchResult(predicted, ScanMatchStatus.NO_GAIN, **stats)  # type: ignore[arg-type]
-        d_x, d_y, d_yaw = self._motion(scores, yaws, offsets.astype(np.float64) * res, best)
-        if d_x == 0.0 and d_y == 0.0 and d_yaw == 0.0:
-            self._remember(all_pts, cell_m, cam)
-            return ScanMatchResult(predicted, ScanMatchStatus.UNCONSTRAINED, **stats)  # type: ignore[arg-type]
+            status = ScanMatchStatus.NO_GAIN
+        else:
+            d_x, d_y, d_yaw = self._motion(scores, yaws, offsets.astype(np.float64) * res, best)
+            moves = d_x != 0.0 or d_y != 0.0 or d_yaw != 0.0
+            status = ScanMatchStatus.APPLIED if moves else ScanMatchStatus.UNCONSTRAINED
+        if status is not ScanMatchStatus.APPLIED:
+            self._remember(all_pts, cell_m, centre)
+            return ScanMatchResult(
+                predicted, status, score_before=before, score_best=best, n_points=n_near
+            )
         # Rotate about the camera, then translate: x' = R (x - c) + c + d.
         c, s = math.cos(d_yaw), math.sin(d_yaw)
         rot = np.array([[c, -s], [s, c]])
@@ -272,13 +275,15 @@ class ScanMatcher:
         self.map_from_odom = planar_pose(float(t[0]), float(t[1]), d_yaw) @ self.map_from_odom
         self.applied += 1
         corrected = self._apply(observation)
-        self._remember(all_pts @ rot.T + t, cell_m, cam + np.array([d_x, d_y]))
+        self._remember(all_pts @ rot.T + t, cell_m, centre + np.array([d_x, d_y]))
         return ScanMatchResult(
             corrected,
             ScanMatchStatus.APPLIED,
             delta_xy_m=(d_x, d_y),
             delta_yaw_rad=d_yaw,
-            **stats,  # type: ignore[arg-type]
+            score_before=before,
+            score_best=best,
+            n_points=n_near,
         )
 
     # -- helpers ---------------------------------------------------------------------
