@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -85,6 +86,16 @@ class ScanMatchConfig:
     max_spread: float = 0.5
     """A direction whose weighted spread exceeds this fraction of the window's
     half-width is left uncorrected (the scene does not constrain it)."""
+    drift_window: int = 20
+    """Drift evidence: the last this many matched frames are looked at."""
+    drift_evidence: float = 0.3
+    """Corrections start once at least this fraction of the last ``drift_window``
+    matched frames (at least half of the window seen) fitted the map better by
+    ``min_gain`` somewhere else; from then on they are applied for the rest of the
+    episode. With exact odometry a better fit elsewhere is a quantisation artefact
+    of a few frames in a hundred (development scenes: 3-8 %), which moved the frames
+    by a centimetre or so and changed what the agent did next; a drifting odometry
+    needs it every second or third frame (40-60 %). 0 corrects from the first frame."""
     gain: float = 1.0
     """Fraction of the matched motion applied per frame (below 1, the rest may fall
     under ``min_gain`` and stay)."""
@@ -104,6 +115,16 @@ class ScanMatchConfig:
                 raise ConfigError(f"ScanMatchConfig.{name} must be an int >= 1, got {value!r}")
         if self.max_points < self.min_points:
             raise ConfigError("ScanMatchConfig.max_points must be >= min_points")
+        if not (isinstance(self.drift_window, int) and self.drift_window >= 1):
+            raise ConfigError(
+                f"ScanMatchConfig.drift_window must be an int >= 1, got {self.drift_window!r}"
+            )
+        if not (
+            isinstance(self.drift_evidence, (int, float)) and 0.0 <= self.drift_evidence <= 1.0
+        ):
+            raise ConfigError(
+                f"ScanMatchConfig.drift_evidence must be in [0, 1], got {self.drift_evidence!r}"
+            )
         for name in ("min_overlap", "gain", "max_spread"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0.0 < value <= 1.0):
@@ -129,6 +150,9 @@ class ScanMatchStatus(enum.Enum):
     """No motion in the window fits the map better by ``min_gain``."""
     UNCONSTRAINED = "unconstrained"
     """A better fit exists, but only along directions the view does not constrain."""
+    NO_DRIFT_YET = "no_drift_yet"
+    """A better fit exists, but too few recent frames needed one (``drift_evidence``):
+    nothing is corrected until the odometry is seen to drift."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -189,6 +213,9 @@ class ScanMatcher:
         # cell key -> [sum x, sum y, sum xx, sum xy, sum yy, sum of the unit viewing
         # directions' x and y, n].
         self._sums: dict[tuple[int, ...], list[float]] = {}
+        self._recent: deque[bool] = deque(maxlen=self.config.drift_window)
+        self.drifting = self.config.drift_evidence == 0.0
+        """Whether drift was seen in this episode (corrections are applied from then on)."""
 
     @property
     def correction(self) -> tuple[float, float, float]:
@@ -257,8 +284,14 @@ class ScanMatcher:
         before = float(scores[int(np.argmin(np.abs(yaws))), steps, steps])
         best = float(scores.max())
         d_x = d_y = d_yaw = 0.0
-        if best - before < cfg.min_gain:
+        better = best - before >= cfg.min_gain
+        self._recent.append(better)
+        if not self.drifting and len(self._recent) * 2 >= cfg.drift_window:
+            self.drifting = sum(self._recent) >= cfg.drift_evidence * len(self._recent)
+        if not better:
             status = ScanMatchStatus.NO_GAIN
+        elif not self.drifting:
+            status = ScanMatchStatus.NO_DRIFT_YET
         else:
             d_x, d_y, d_yaw = self._motion(scores, yaws, offsets.astype(np.float64) * res, best)
             moves = d_x != 0.0 or d_y != 0.0 or d_yaw != 0.0
