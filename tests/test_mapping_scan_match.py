@@ -65,7 +65,7 @@ def test_exact_odometry_is_left_exactly_as_it_is():
 
 
 def test_a_drifted_pose_is_pulled_back_onto_the_map():
-    matcher = ScanMatcher(ScanMatchConfig(drift_evidence=0.0))  # correct from the start
+    matcher = ScanMatcher()
     occ = mapped(matcher)
     x, y, yaw = 0.4, -0.3, math.radians(20.0)
     drift = planar_pose(0.06, -0.04, math.radians(2.0))
@@ -85,27 +85,6 @@ def test_a_drifted_pose_is_pulled_back_onto_the_map():
     obs2, true2 = frame(-0.2, 0.3, 1.0, reported=drift @ level_pose(-0.2, 0.3, 1.0))
     first = matcher.correct(obs2, occ)
     assert pose_error(first.observation.world_from_cam, true2)[0] < 0.03
-
-
-def test_corrections_start_when_the_odometry_is_seen_to_drift():
-    matcher = ScanMatcher()
-    occ = mapped(matcher)
-    assert not matcher.drifting
-    # The robot turns in place at (0.3, -0.4) while its odometry drifts by 0.4 deg and
-    # 1 cm a frame: a better fit is needed in most frames, so corrections start.
-    statuses, errors = [], []
-    for i in range(16):
-        yaw = 0.3 * i
-        drift = planar_pose(0.01 * i, 0.0, math.radians(0.4 * i))
-        obs, true = frame(0.3, -0.4, yaw, reported=drift @ level_pose(0.3, -0.4, yaw))
-        result = matcher.correct(obs, occ)
-        occ.update(result.observation)
-        statuses.append(result.status)
-        errors.append(pose_error(result.observation.world_from_cam, true)[0])
-    assert ScanMatchStatus.NO_DRIFT_YET in statuses[:10]
-    assert matcher.drifting and ScanMatchStatus.APPLIED in statuses
-    uncorrected = pose_error(drift @ level_pose(0.3, -0.4, yaw), true)[0]
-    assert errors[-1] < 0.5 * uncorrected, (errors[-1], uncorrected)
 
 
 def test_disabled_and_empty_map_pass_frames_through():
@@ -137,8 +116,6 @@ def test_bad_input_and_config():
         {"gain": 1.5},
         {"min_gain": -0.1},
         {"min_hits": True},
-        {"drift_window": 0},
-        {"drift_evidence": 1.5},
     ):
         with pytest.raises(ConfigError):
             ScanMatchConfig(**bad)  # type: ignore[arg-type]

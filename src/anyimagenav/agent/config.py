@@ -93,10 +93,15 @@ class AgentConfig:
     refiner: PoseRefinerConfig = field(default_factory=PoseRefinerConfig)
     """Eq. 10 refinement (off for the ablation)."""
     occupancy: OccupancyMapConfig = field(default_factory=OccupancyMapConfig)
-    scan_match: ScanMatchConfig = field(default_factory=ScanMatchConfig)
+    scan_match: ScanMatchConfig = field(default_factory=lambda: ScanMatchConfig(enabled=False))
     """Odometry drift correction: each frame is matched to the occupancy map before it
     is fused, and every pose the agent uses is the corrected one
-    (:class:`~anyimagenav.mapping.scan_match.ScanMatcher`)."""
+    (:class:`~anyimagenav.mapping.scan_match.ScanMatcher`). Off by default; turn it on
+    (``{"scan_match": {"enabled": true}}``) for a robot whose pose comes from drifting
+    odometry. Measured on the development splits under the standard noise (odometry
+    drift included): SR 0.900 -> 0.917 and 0.800 -> 0.850; with exact odometry it
+    still moves frames now and then and lost 4 of 81 clean episodes measured
+    (docs/results.md, session 11)."""
     """Obstacle / explored grids."""
     planner: SafeFMMPlannerConfig = field(
         default_factory=lambda: SafeFMMPlannerConfig(window_margin_m=2.0)

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import enum
 import math
-from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -58,7 +57,10 @@ class ScanMatchConfig:
     """Settings of :class:`ScanMatcher` (see the module docstring)."""
 
     enabled: bool = True
-    """Correct the odometry; False passes every frame through unchanged."""
+    """Correct the odometry; False passes every frame through unchanged. The reference
+    agent turns it off by default (``AgentConfig.scan_match``): with exact odometry it
+    still moves frames by a centimetre or so now and then, which changes what the agent
+    does next (docs/results.md, session 11)."""
     search_xy_m: float = 0.1
     """Half-width of the translation window searched around the predicted pose."""
     search_yaw_deg: float = 3.0
@@ -86,16 +88,6 @@ class ScanMatchConfig:
     max_spread: float = 0.5
     """A direction whose weighted spread exceeds this fraction of the window's
     half-width is left uncorrected (the scene does not constrain it)."""
-    drift_window: int = 20
-    """Drift evidence: the last this many matched frames are looked at."""
-    drift_evidence: float = 0.3
-    """Corrections start once at least this fraction of the last ``drift_window``
-    matched frames (at least half of the window seen) fitted the map better by
-    ``min_gain`` somewhere else; from then on they are applied for the rest of the
-    episode. With exact odometry a better fit elsewhere is a quantisation artefact
-    of a few frames in a hundred (development scenes: 3-8 %), which moved the frames
-    by a centimetre or so and changed what the agent did next; a drifting odometry
-    needs it every second or third frame (40-60 %). 0 corrects from the first frame."""
     gain: float = 1.0
     """Fraction of the matched motion applied per frame (below 1, the rest may fall
     under ``min_gain`` and stay)."""
@@ -115,16 +107,6 @@ class ScanMatchConfig:
                 raise ConfigError(f"ScanMatchConfig.{name} must be an int >= 1, got {value!r}")
         if self.max_points < self.min_points:
             raise ConfigError("ScanMatchConfig.max_points must be >= min_points")
-        if not (isinstance(self.drift_window, int) and self.drift_window >= 1):
-            raise ConfigError(
-                f"ScanMatchConfig.drift_window must be an int >= 1, got {self.drift_window!r}"
-            )
-        if not (
-            isinstance(self.drift_evidence, (int, float)) and 0.0 <= self.drift_evidence <= 1.0
-        ):
-            raise ConfigError(
-                f"ScanMatchConfig.drift_evidence must be in [0, 1], got {self.drift_evidence!r}"
-            )
         for name in ("min_overlap", "gain", "max_spread"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and 0.0 < value <= 1.0):
@@ -150,9 +132,6 @@ class ScanMatchStatus(enum.Enum):
     """No motion in the window fits the map better by ``min_gain``."""
     UNCONSTRAINED = "unconstrained"
     """A better fit exists, but only along directions the view does not constrain."""
-    NO_DRIFT_YET = "no_drift_yet"
-    """A better fit exists, but too few recent frames needed one (``drift_evidence``):
-    nothing is corrected until the odometry is seen to drift."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -213,9 +192,6 @@ class ScanMatcher:
         # cell key -> [sum x, sum y, sum xx, sum xy, sum yy, sum of the unit viewing
         # directions' x and y, n].
         self._sums: dict[tuple[int, ...], list[float]] = {}
-        self._recent: deque[bool] = deque(maxlen=self.config.drift_window)
-        self.drifting = self.config.drift_evidence == 0.0
-        """Whether drift was seen in this episode (corrections are applied from then on)."""
 
     @property
     def correction(self) -> tuple[float, float, float]:
@@ -284,14 +260,8 @@ class ScanMatcher:
         before = float(scores[int(np.argmin(np.abs(yaws))), steps, steps])
         best = float(scores.max())
         d_x = d_y = d_yaw = 0.0
-        better = best - before >= cfg.min_gain
-        self._recent.append(better)
-        if not self.drifting and len(self._recent) * 2 >= cfg.drift_window:
-            self.drifting = sum(self._recent) >= cfg.drift_evidence * len(self._recent)
-        if not better:
+        if best - before < cfg.min_gain:
             status = ScanMatchStatus.NO_GAIN
-        elif not self.drifting:
-            status = ScanMatchStatus.NO_DRIFT_YET
         else:
             d_x, d_y, d_yaw = self._motion(scores, yaws, offsets.astype(np.float64) * res, best)
             moves = d_x != 0.0 or d_y != 0.0 or d_yaw != 0.0
@@ -369,8 +339,7 @@ class ScanMatcher:
         one), evenly thinned to ``max_points``."""
         if pts.shape[0] == 0:
             return pts
-        cells = np.floor(pts / cell_m).astype(np.int64)
-        _, first = np.unique(cells, axis=0, return_index=True)
+        _, first = np.unique(_cell_keys(pts, cell_m), return_index=True)
         out = pts[np.sort(first)]
         cap = self.config.max_points
         if out.shape[0] > cap:
@@ -384,9 +353,9 @@ class ScanMatcher:
         they were seen."""
         if pts.shape[0] == 0:
             return
-        cells = np.floor(pts / cell_m).astype(np.int64)
-        keys, inverse = np.unique(cells, axis=0, return_inverse=True)
+        keys, inverse = np.unique(_cell_keys(pts, cell_m), return_inverse=True)
         inverse = inverse.reshape(-1)
+        kx, ky = np.divmod(keys, _KEY_SPAN)
         x, y = pts[:, 0], pts[:, 1]
         view = _unit(pts - cam_xy)
         moments = [
@@ -395,7 +364,7 @@ class ScanMatcher:
         ]
         cnt = np.bincount(inverse).astype(np.float64)
         sums = self._sums
-        for j, key in enumerate(map(tuple, keys.tolist())):
+        for j, key in enumerate(zip(kx.tolist(), (ky - _KEY_SPAN // 2).tolist())):
             add = [m[j] for m in moments] + [cnt[j]]
             acc = sums.get(key)
             if acc is None:
@@ -489,6 +458,7 @@ class ScanMatcher:
         rel = pts - centre
         shift = offsets * res
         inv = -0.5 / cfg.sigma_m**2
+        packed = np.stack([wall_x, wall_y, normal_x, normal_y, view_x, view_y], axis=-1)
         scores = np.empty((yaws.size, offsets.size, offsets.size))
         for i, yaw in enumerate(yaws):
             c, s = math.cos(yaw), math.sin(yaw)
@@ -499,9 +469,10 @@ class ScanMatcher:
             cc = np.floor((qx - origin[0]) / res).astype(np.int64)
             ok = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
             rr, cc = np.clip(rr, 0, rows - 1), np.clip(cc, 0, cols - 1)
-            d2 = _distance2(qx, qy, wall_x[rr, cc], wall_y[rr, cc], normal_x[rr, cc], normal_y[rr, cc], half)  # fmt: skip
+            w = packed[rr, cc]  # one gather: (n, k, k, 6)
+            d2 = _distance2(qx, qy, w[..., 0], w[..., 1], w[..., 2], w[..., 3], half)
             # A wall seen from its other side (a thin wall's far face) is not this one.
-            facing = view[:, 0, None, None] * view_x[rr, cc] + view[:, 1, None, None] * view_y[rr, cc] >= 0.0  # fmt: skip
+            facing = view[:, 0, None, None] * w[..., 4] + view[:, 1, None, None] * w[..., 5] >= 0.0  # fmt: skip
             scores[i] = np.where(ok & facing, np.exp(inv * d2), 0.0).mean(axis=0)
         return scores, yaws, offsets, res
 
@@ -526,6 +497,16 @@ class ScanMatcher:
         view = _unit(pts - centre)
         facing = view[:, 0] * view_x[rr, cc] + view[:, 1] * view_y[rr, cc] >= 0.0
         return np.asarray(ok & facing & (d2 <= (within * self.config.sigma_m) ** 2))
+
+
+_KEY_SPAN = 1 << 32
+"""Cell keys: ``kx * _KEY_SPAN + (ky + _KEY_SPAN // 2)`` (any map within +-10^8 km)."""
+
+
+def _cell_keys(pts: NDArray[np.float64], cell_m: float) -> NDArray[np.int64]:
+    """One int64 key per point's cell (a bijection of the integer cell coordinates)."""
+    cells = np.floor(pts / cell_m).astype(np.int64)
+    return np.asarray(cells[:, 0] * _KEY_SPAN + (cells[:, 1] + _KEY_SPAN // 2))
 
 
 def _unit(v: NDArray[np.float64]) -> NDArray[np.float64]:
