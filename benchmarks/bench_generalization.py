@@ -1,4 +1,4 @@
-"""The generalization benchmark: the suite's dev or test split, with intervals and the funnel.
+"""The generalization benchmark: one split of the suite, with intervals and the funnel.
 
 Runs the reference agent (the default episode runner,
 ``anyimagenav.apps.agent_runner:AgentEpisodeRunner``) on one split of the
@@ -17,7 +17,8 @@ per task and difficulty, then the funnel per task and, last, one JSON object::
     python benchmarks/bench_generalization.py --split dev --mode continuous \
         --config weightfree --workers 2 --out gen-dev-cont
 
-The test split is for final reporting only: never tune on it. ``--scenes N``
+``dev`` and ``dev2`` are development splits; the test split is for final reporting
+only: never tune on it. ``--scenes N``
 runs the first N scenes of the split (a documented subset); ``--generate-only``
 checks that the split generates and prints its composition without running it.
 """
@@ -44,7 +45,7 @@ RESAMPLES = 2000
 """Bootstrap resamples per statistic."""
 
 
-BENCH_NEEDS_ARGS = "--split {dev,test} and --mode {continuous,discrete}"
+BENCH_NEEDS_ARGS = "--split {dev,dev2,test} and --mode {continuous,discrete}"
 """What ``anyimagenav bench`` (all benchmarks) says instead of running this script."""
 
 
