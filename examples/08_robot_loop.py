@@ -114,6 +114,8 @@ def main(out_dir: Path) -> int:
             rec = asdict(agent.trace[-1])
             rec["state"] = rec["state"].value
             rec["states"] = [s.value for s in rec["states"]]
+            if rec["scan_match"] is not None:  # the odometry correction's outcome (an enum)
+                rec["scan_match"] = rec["scan_match"].value
             rec["events"] = [
                 {"kind": e.kind.value, "detail": e.detail} for e in agent.trace[-1].events
             ]
