@@ -284,7 +284,7 @@ class OccupancyMap:
         spec = self.spec
 
         pts, pix, d, height, in_range, is_obst = self._lift(observation, floor_z)
-        stride = cfg.pixel_stride or max(1, math.ceil(observation.width / 128))
+        stride = self._stride(observation)
         footprint = cfg.footprint_radius_m
         if footprint > 0:
             self._clear_footprint(cam_xy, footprint)
@@ -349,10 +349,10 @@ class OccupancyMap:
         """The frame's sampled points, pixels, depths, heights, valid and band masks."""
         cfg = self.config
         depth = observation.depth_m
-        stride = cfg.pixel_stride or max(1, math.ceil(observation.width / 128))
         pts, pix = unproject_depth(
-            depth, observation.intrinsics, observation.world_from_cam, stride=stride
-        )
+            depth, observation.intrinsics, observation.world_from_cam,
+            stride=self._stride(observation),
+        )  # fmt: skip
         d = depth[pix[:, 0], pix[:, 1]].astype(np.float64)
         in_range = d >= cfg.min_depth_m
         height = pts[:, 2] - floor_z
@@ -363,6 +363,10 @@ class OccupancyMap:
             & (height <= cfg.obstacle_max_height_m)
         )
         return pts, pix, d, height, in_range, is_obst
+
+    def _stride(self, observation: Observation) -> int:
+        """Depth pixels sampled every this many rows and columns (``pixel_stride``)."""
+        return self.config.pixel_stride or max(1, math.ceil(observation.width / 128))
 
     def band_points(self, observation: Observation) -> NDArray[np.float64]:
         """(M, 2) world xy of the frame's points that :meth:`update` would mark as obstacles.

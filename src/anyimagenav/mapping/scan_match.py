@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav.geometry.transforms import make_pose, rot_z
 from anyimagenav.mapping.occupancy import OccupancyMap
 from anyimagenav.types import Observation
 
@@ -156,11 +157,7 @@ class ScanMatchResult:
 
 def planar_pose(x: float, y: float, yaw: float) -> NDArray[np.float64]:
     """(4, 4) world motion: rotation ``yaw`` about z, then translation (x, y)."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    t = np.eye(4)
-    t[:2, :2] = [[c, -s], [s, c]]
-    t[0, 3], t[1, 3] = x, y
-    return t
+    return make_pose(rot_z(yaw), (x, y, 0.0))
 
 
 class ScanMatcher:
