@@ -468,6 +468,42 @@ def test_stuck_detection_recovers_then_gives_up() -> None:
     assert kinds(agent).count(EventKind.RECOVERY) == 2
 
 
+def test_an_estimate_it_keeps_getting_stuck_on_the_way_to_is_dropped() -> None:
+    # Every forward move collides (something the map does not hold) on the way to a
+    # registered goal 1.5 m ahead: after approach.max_recoveries recoveries the estimate
+    # is dropped and the agent explores on, instead of spending the episode's
+    # recoveries there and stopping, labelled stuck.
+    goal = (1.5, 0.0, 0.0)
+    stuck = StuckConfig(max_recoveries=6, window_steps=4)
+    ends = {}
+    for limit in (2, None):
+        world = FakeWorld((0.0, 0.0, 0.0), goal, blocked=True)
+        agent = make_agent(
+            FakeGeometry(cam_pose(*goal)),
+            stuck=stuck,
+            approach=ApproachConfig(max_recoveries=limit),
+            explore=ExploreConfig(look_around=False),
+            max_steps=120,
+        )
+        run(world, agent, limit=120)
+        drops = [
+            (r.step, e.detail)
+            for r in agent.trace
+            for e in r.events
+            if e.kind is EventKind.ESTIMATE_DROPPED
+        ]
+        found = min(r.step for r in agent.trace for e in r.events if e.kind is EventKind.ESTIMATE_NEW)  # fmt: skip
+        recoveries = [r.step for r in agent.trace for e in r.events if e.kind is EventKind.RECOVERY]
+        ends[limit] = (drops, recoveries, agent.stop_reason, found)
+    drops, recoveries, _, found = ends[2]
+    assert drops and "stuck 2 times on the way" in drops[0][1], drops
+    pursuing = [s for s in recoveries if s >= found]  # the recoveries since the estimate
+    assert pursuing[1] < drops[0][0] < pursuing[2]  # dropped after the second of them
+    drops, recoveries, reason, _ = ends[None]
+    assert not any("stuck" in d for _, d in drops) and len(recoveries) == 6
+    assert reason is StopReason.STUCK
+
+
 def test_step_budget_stops() -> None:
     world = FakeWorld((0.0, 0.0, 0.0), (50.0, 50.0, 0.0))
     agent = make_agent(FakeGeometry(np.eye(4)), max_steps=15)
@@ -613,7 +649,7 @@ def test_yaw_fallback_for_a_vertical_optical_axis() -> None:
 @pytest.mark.parametrize("fallback", [True, False])
 def test_nothing_left_to_explore_stops_at_the_best_registration(fallback: bool) -> None:
     # The backend registers the goal at (-1.5, -1.5); the arrival check there fails and
-    # later registrations of that place are refused. The robot is then carried to
+    # (refuse_after_failures=1) later registrations of that place are refused. The robot is then carried to
     # (1, 1) (its pose says so); with no frontier left (every frontier is "too small")
     # it drives back to the registered place and stops there, unconfirmed, instead of
     # where it stands (with the fallback off).
@@ -626,7 +662,10 @@ def test_nothing_left_to_explore_stops_at_the_best_registration(fallback: bool) 
     )  # fmt: skip
     agent = make_agent(FakeGeometry(cam_pose(-1.5, -1.5, 0.3)), explore=explore, max_steps=150)
     agent = AnyImageNavAgent(
-        replace(agent.config, evidence=EvidenceConfig(enabled=fallback)),
+        replace(
+            agent.config, evidence=EvidenceConfig(enabled=fallback),
+            approach=ApproachConfig(refuse_after_failures=1),  # refused after one failure
+        ),
         feature_backend=FakeFeatures(), geometry_backend=FakeGeometry(cam_pose(-1.5, -1.5, 0.3)),
     )  # fmt: skip
     agent.reset(goal_rgb(), K)

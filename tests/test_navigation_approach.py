@@ -85,6 +85,29 @@ def test_gives_up_after_planning_failures_or_too_many_steps() -> None:
     assert (ctl.approach_steps, ctl.align_steps, ctl.plan_failures) == (0, 0, 0)
 
 
+def test_gives_up_after_recoveries_on_the_way_to_one_estimate() -> None:
+    ctl = ApproachController(ApproachConfig(max_recoveries=2), CONT)
+    xy, target = np.array([1.0, 1.0]), np.array([1.4, 1.0])
+
+    def status() -> ApproachStatus:
+        return ctl.step(xy, 0.0, target, 0.0, costmap(), [], aligning=False).status
+
+    ctl.note_recovery()
+    assert status() is ApproachStatus.MOVING  # one recovery: still pursued
+    ctl.new_estimate(replaced=True, restart_alignment=False)  # refined: the count stays
+    ctl.note_recovery()
+    out = ctl.step(xy, 0.0, target, 0.0, costmap(), [], aligning=False)
+    assert out.status is ApproachStatus.GIVE_UP and "stuck 2 times" in out.reason
+    ctl.new_estimate(replaced=False, restart_alignment=True)  # a new estimate: counted anew
+    assert ctl.recoveries == 0 and status() is ApproachStatus.MOVING
+    never = ApproachController(ApproachConfig(max_recoveries=None), CONT)
+    for _ in range(20):
+        never.note_recovery()
+    assert never.step(xy, 0.0, target, 0.0, costmap(), [], aligning=False).status is (
+        ApproachStatus.MOVING
+    )
+
+
 def test_alignment_is_bounded() -> None:
     ctl = ApproachController(ApproachConfig(max_align_steps=2), MotionAdapter())
     got = [ctl.align(0.0, math.pi / 2).status for _ in range(3)]
@@ -96,6 +119,9 @@ def test_config_validation() -> None:
         ApproachConfig(max_plan_failures=0)
     with pytest.raises(ConfigError, match="photometric_min_ncc"):
         ApproachConfig(photometric_min_ncc=2.0)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ConfigError, match="max_recoveries"):
+            ApproachConfig(max_recoveries=bad)  # type: ignore[arg-type]
 
 
 def test_heading_correction_after_a_confirmed_arrival() -> None:

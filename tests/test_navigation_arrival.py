@@ -109,9 +109,15 @@ def test_confirmed_within_tolerance() -> None:
 def test_rejections_are_remembered() -> None:
     arrival, res, _ = check(Verifier(), Localizer(0.6))  # registers 0.6 m > 0.5 m away
     assert res.verdict is ArrivalVerdict.REJECTED and res.offset_m == pytest.approx(0.6)
-    # The target (0, 0) is remembered: estimates within refuse_radius_m (0.25) are refused.
-    assert arrival.was_rejected_near(np.array([0.2, 0.0]))
-    assert not arrival.was_rejected_near(np.array([0.3, 0.0]))
+    # The target (0, 0) is remembered; after refuse_after_failures (2) failed checks
+    # there, estimates within refuse_radius_m (0.25) are refused.
+    assert arrival.rejected_xy == [(0.0, 0.0)]
+    assert not arrival.was_rejected_near(np.array([0.2, 0.0]))  # one failure: a second try
+    arrival.rejected_xy.append((0.1, 0.0))
+    assert arrival.was_rejected_near(np.array([0.2, 0.0]))  # both within 0.25 m
+    assert not arrival.was_rejected_near(np.array([0.3, 0.0]))  # (0, 0) is 0.3 m away
+    arrival.config = ApproachConfig(refuse_after_failures=1)
+    assert arrival.was_rejected_near(np.array([-0.2, 0.0]))
     _, res, _ = check(Verifier(accepted=False), Localizer(0.0))
     assert res.verdict is ArrivalVerdict.REJECTED and res.offset_m == float("inf")
     # Photometric: a different view here is rejected before any backend call.

@@ -247,6 +247,8 @@ class AnyImageNavAgent:
         recovery = self.stuck.step(rec.events, may_start=movable)
         if recovery.started:
             self.explorer.abandon_target()
+            if self._estimate is not None and self.state is NavState.APPROACH:
+                self.approach.note_recovery()
         if recovery.give_up or recovery.action is not None:
             rec.states.append(NavState.RECOVER)
             return recovery.action if recovery.action is not None else self._stop(StopReason.STUCK)

@@ -55,6 +55,14 @@ class ApproachConfig:
     Small on purpose: an estimate a few decimetres off fails the check, and a better
     one of the same place must not be refused with it; a repeat of a tiled texture or
     a look-alike place lies a tile or more away."""
+    refuse_after_failures: int = 2
+    """Arrival checks that must fail within ``refuse_radius_m`` of a place before later
+    estimates there are refused. One failure is not proof: under sensor noise a right
+    arrival fails the photometric check now and then (its 1st percentile at the goal is
+    the threshold itself), and refusing the place after it turned every later, right
+    estimate away (development and test episodes that came within 1-4 cm of the goal,
+    failed one check and never stopped there). A wrong place fails again, at the cost
+    of one more approach. 1: refused after the first failure."""
     photometric_min_ncc: float = 0.65
     """Before the geometric arrival check, the current RGB-D frame re-rendered from
     the estimated goal camera must match the goal photo with at least this NCC
@@ -108,6 +116,13 @@ class ApproachConfig:
     """Approach steps toward one estimate before it is dropped (back to EXPLORE)."""
     max_plan_failures: int = 8
     """Consecutive planning failures toward the estimate before it is dropped (back to EXPLORE)."""
+    max_recoveries: int | None = 3
+    """Stuck recoveries (:class:`~anyimagenav.navigation.StuckMonitor`) started on the
+    way to one estimate before it is dropped (back to EXPLORE): the robot keeps hitting
+    something the map does not hold on the way to it or at it. A photo is taken where
+    a camera stood, so a target the robot cannot reach after this many tries is more
+    likely a wrong registration than a goal; without the limit the episode's
+    recoveries run out there and it stops, labelled stuck. None: never dropped for it."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -119,6 +134,11 @@ class ApproachConfig:
             check_positive("ApproachConfig", name, getattr(self, name))
         check_positive("ApproachConfig", "confirm_tolerance_m", self.confirm_tolerance_m)
         check_positive("ApproachConfig", "refuse_radius_m", self.refuse_radius_m, zero_ok=True)
+        n = self.refuse_after_failures
+        if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+            raise ConfigError(
+                f"ApproachConfig.refuse_after_failures must be an int >= 1, got {n!r}"
+            )
         if not -1.0 <= self.photometric_min_ncc <= 1.0:
             raise ConfigError("ApproachConfig.photometric_min_ncc must be in [-1, 1]")
         if self.photometric_max_chroma is not None and not self.photometric_max_chroma >= 0.0:
@@ -138,6 +158,14 @@ class ApproachConfig:
         if self.max_align_steps < 1 or self.max_approach_steps < 1 or self.max_plan_failures < 1:
             raise ConfigError(
                 "ApproachConfig: max_align_steps, max_approach_steps and max_plan_failures must be >= 1"
+            )
+        if self.max_recoveries is not None and not (
+            isinstance(self.max_recoveries, int)
+            and not isinstance(self.max_recoveries, bool)
+            and self.max_recoveries >= 1
+        ):
+            raise ConfigError(
+                f"ApproachConfig.max_recoveries must be an int >= 1 or None, got {self.max_recoveries!r}"
             )
 
 
@@ -204,6 +232,8 @@ class ApproachController:
         """Alignment steps so far."""
         self.plan_failures = 0
         """Consecutive planning failures toward the estimate."""
+        self.recoveries = 0
+        """Stuck recoveries started on the way to the current estimate."""
         self.heading_corrected = False
         """Whether the current estimate's confirmed heading was corrected (then the next
         arrival stops without another check)."""
@@ -214,8 +244,14 @@ class ApproachController:
         self.heading_corrected = False
         if not replaced:
             self.approach_steps = 0
+            self.recoveries = 0
         if restart_alignment:
             self.align_steps = 0
+
+    def note_recovery(self) -> None:
+        """A stuck recovery started while this estimate was pursued (counted against
+        ``max_recoveries``; the next :meth:`step` gives up when they are used up)."""
+        self.recoveries += 1
 
     def step(
         self,
@@ -253,6 +289,11 @@ class ApproachController:
         notes: list[Event],
     ) -> ApproachOutcome | None:
         cfg, motion = self.config, self.motion
+        if cfg.max_recoveries is not None and self.recoveries >= cfg.max_recoveries:
+            return ApproachOutcome(
+                ApproachStatus.GIVE_UP,
+                reason=f"stuck {self.recoveries} times on the way (not traversable)",
+            )
         delta = target - xy
         dist = float(np.hypot(*delta))
         self.approach_steps += 1

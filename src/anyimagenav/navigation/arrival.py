@@ -20,8 +20,9 @@ Two confirmations before STOP (both beyond the paper, see docs/components/agent.
   verified again and the goal localized from that prediction; it must register
   within ``confirm_tolerance_m`` of the agent.
 
-:meth:`ArrivalCheck.check` returns an :class:`ArrivalResult`; a rejected place
-is remembered so that a later estimate there is refused.
+:meth:`ArrivalCheck.check` returns an :class:`ArrivalResult`; a rejected target
+is remembered, and a place that failed ``refuse_after_failures`` (2) checks refuses
+later estimates there.
 """
 
 from __future__ import annotations
@@ -175,9 +176,10 @@ class ArrivalCheck:
         """Targets that failed a check."""
 
     def was_rejected_near(self, xy: NDArray[np.float64]) -> bool:
-        """Whether ``xy`` lies within ``refuse_radius_m`` of a target that failed a check."""
-        near = self.config.refuse_radius_m
-        return any(math.dist(p, (xy[0], xy[1])) < near for p in self.rejected_xy)
+        """Whether ``xy`` lies within ``refuse_radius_m`` of at least
+        ``refuse_after_failures`` targets that failed a check (the place is refused)."""
+        near, needed = self.config.refuse_radius_m, self.config.refuse_after_failures
+        return sum(math.dist(p, (xy[0], xy[1])) < near for p in self.rejected_xy) >= needed
 
     def check(
         self,
