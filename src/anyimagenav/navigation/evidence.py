@@ -1,7 +1,9 @@
 """Every goal pose the agent registered, and the best-supported one when nothing is left.
 
-An estimate can fail its arrival check and be dropped, and later estimates near it
-are then refused (:attr:`~anyimagenav.navigation.approach.ApproachConfig.refuse_radius_m`):
+An estimate can fail its arrival check and be dropped, and once a place failed
+:attr:`~anyimagenav.navigation.approach.ApproachConfig.refuse_after_failures` checks,
+later estimates near it are refused
+(:attr:`~anyimagenav.navigation.approach.ApproachConfig.refuse_radius_m`):
 a confident wrong registration must not be accepted again. But when an agent has
 explored everything and would otherwise stop wherever it stands ("nothing to
 explore"), the places its registrations kept pointing to are still its best guess:
