@@ -218,25 +218,32 @@ class ScanMatcher:
         cell_m = self._cell_m = occupancy.config.cell_m
         all_pts = occupancy.band_points(predicted)
         centre = predicted.world_from_cam[:2, 3].copy()  # the camera: rotations are about it
-        if not occupancy.has_grid:
+
+        def unchanged(
+            status: ScanMatchStatus, n_points: int = 0, before: float = 0.0, best: float = 0.0
+        ) -> ScanMatchResult:
+            """The frame keeps its predicted pose; its points are remembered there."""
             self._remember(all_pts, cell_m, centre)
-            return ScanMatchResult(predicted, ScanMatchStatus.NO_MAP)
+            return ScanMatchResult(
+                predicted, status, score_before=before, score_best=best, n_points=n_points
+            )
+
+        if not occupancy.has_grid:
+            return unchanged(ScanMatchStatus.NO_MAP)
         pts = self._thin(all_pts, cell_m)
         n = int(pts.shape[0])
         field = self._field(occupancy, pts, centre) if n >= cfg.min_points else None
         if field is None:
-            self._remember(all_pts, cell_m, centre)
-            status = (
-                ScanMatchStatus.TOO_FEW_POINTS if n < cfg.min_points else ScanMatchStatus.NO_MAP
+            few = n < cfg.min_points
+            return unchanged(
+                ScanMatchStatus.TOO_FEW_POINTS if few else ScanMatchStatus.NO_MAP, n_points=n
             )
-            return ScanMatchResult(predicted, status, n_points=n)
         # Only the points on walls the map already holds are matched: a wall's unmapped
         # continuation would pull the frame along it toward the mapped end.
         near = self._near(field, pts, centre)
         n_near = int(near.sum())
         if n_near < max(cfg.min_points, cfg.min_overlap * n):
-            self._remember(all_pts, cell_m, centre)
-            return ScanMatchResult(predicted, ScanMatchStatus.LOW_OVERLAP, n_points=n)
+            return unchanged(ScanMatchStatus.LOW_OVERLAP, n_points=n)
         pts = pts[near]
         scores, yaws, offsets, res = self._scores(field, pts, centre)
         # Second pass: only the points within one sigma of a wall where the first pass
@@ -248,8 +255,7 @@ class ScanMatcher:
         moved += np.array([offsets[k], offsets[j]]) * res
         close = self._near(field, moved, centre, within=1.0)
         if int(close.sum()) < cfg.min_points:
-            self._remember(all_pts, cell_m, centre)
-            return ScanMatchResult(predicted, ScanMatchStatus.LOW_OVERLAP, n_points=n)
+            return unchanged(ScanMatchStatus.LOW_OVERLAP, n_points=n)
         pts = pts[close]
         n_near = int(pts.shape[0])
         scores, yaws, offsets, res = self._scores(field, pts, centre)
@@ -264,10 +270,7 @@ class ScanMatcher:
             moves = d_x != 0.0 or d_y != 0.0 or d_yaw != 0.0
             status = ScanMatchStatus.APPLIED if moves else ScanMatchStatus.UNCONSTRAINED
         if status is not ScanMatchStatus.APPLIED:
-            self._remember(all_pts, cell_m, centre)
-            return ScanMatchResult(
-                predicted, status, score_before=before, score_best=best, n_points=n_near
-            )
+            return unchanged(status, n_points=n_near, before=before, best=best)
         # Rotate about the camera, then translate: x' = R (x - c) + c + d.
         c, s = math.cos(d_yaw), math.sin(d_yaw)
         rot = np.array([[c, -s], [s, c]])

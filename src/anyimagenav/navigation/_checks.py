@@ -14,3 +14,13 @@ def check_positive(owner: str, name: str, value: float, *, zero_ok: bool = False
         raise ConfigError(
             f"{owner}.{name} must be finite and {'>=' if zero_ok else '>'} 0, got {value}"
         )
+
+
+def check_count(owner: str, name: str, value: object, *, none_ok: bool = False) -> None:
+    """Raise :class:`ConfigError` naming ``owner.name`` unless ``value`` is an int >= 1
+    (not a bool; or None when ``none_ok``)."""
+    if none_ok and value is None:
+        return
+    if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+        also = " or None" if none_ok else ""
+        raise ConfigError(f"{owner}.{name} must be an int >= 1{also}, got {value!r}")

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from anyimagenav.actions import AgentAction
 from anyimagenav.errors import ConfigError
 from anyimagenav.geometry.transforms import wrap_angle
-from anyimagenav.navigation._checks import check_positive
+from anyimagenav.navigation._checks import check_count, check_positive
 from anyimagenav.navigation.costmap import Costmap
 from anyimagenav.navigation.events import Event
 from anyimagenav.navigation.motion import MotionAdapter
@@ -134,11 +134,7 @@ class ApproachConfig:
             check_positive("ApproachConfig", name, getattr(self, name))
         check_positive("ApproachConfig", "confirm_tolerance_m", self.confirm_tolerance_m)
         check_positive("ApproachConfig", "refuse_radius_m", self.refuse_radius_m, zero_ok=True)
-        n = self.refuse_after_failures
-        if not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
-            raise ConfigError(
-                f"ApproachConfig.refuse_after_failures must be an int >= 1, got {n!r}"
-            )
+        check_count("ApproachConfig", "refuse_after_failures", self.refuse_after_failures)
         if not -1.0 <= self.photometric_min_ncc <= 1.0:
             raise ConfigError("ApproachConfig.photometric_min_ncc must be in [-1, 1]")
         if self.photometric_max_chroma is not None and not self.photometric_max_chroma >= 0.0:
@@ -159,14 +155,7 @@ class ApproachConfig:
             raise ConfigError(
                 "ApproachConfig: max_align_steps, max_approach_steps and max_plan_failures must be >= 1"
             )
-        if self.max_recoveries is not None and not (
-            isinstance(self.max_recoveries, int)
-            and not isinstance(self.max_recoveries, bool)
-            and self.max_recoveries >= 1
-        ):
-            raise ConfigError(
-                f"ApproachConfig.max_recoveries must be an int >= 1 or None, got {self.max_recoveries!r}"
-            )
+        check_count("ApproachConfig", "max_recoveries", self.max_recoveries, none_ok=True)
 
 
 class ApproachPhase(enum.Enum):
