@@ -690,3 +690,54 @@ def test_nothing_left_to_explore_stops_at_the_best_registration(fallback: bool) 
         assert agent.stop_reason is StopReason.NOTHING_TO_EXPLORE
         assert EventKind.BEST_ESTIMATE not in kinds(agent)
         assert math.hypot(world.x - 1.0, world.y - 1.0) < 0.1
+
+
+def _cut_off_episode(
+    max_resets: int, monkeypatch: pytest.MonkeyPatch
+) -> tuple[AnyImageNavAgent, list[int]]:
+    from anyimagenav.navigation import MapResetConfig
+
+    world = FakeWorld((0.0, 0.0, math.pi), (50.0, 50.0, 0.0))
+    explore = ExploreConfig(
+        look_around_turns=12, frontier_min_size_m=1e3, max_revisits=0, max_coverage_places=0,
+        no_frontier_turns=2,
+    )  # fmt: skip
+    cfg = replace(
+        make_agent(FakeGeometry(np.eye(4)), explore=explore, max_steps=150).config,
+        map_reset=MapResetConfig(max_resets=max_resets),
+    )
+    agent = AnyImageNavAgent(
+        cfg, feature_backend=FakeFeatures(), geometry_backend=FakeGeometry(cam_pose(50, 50, 0))
+    )
+    agent.reset(goal_rgb(), K)
+    monkeypatch.setattr(agent.map_reset, "cut_off_share", lambda free, occ, xy: 1.0)
+    explored: list[int] = []
+    obs = world.observe()
+    for _ in range(150):
+        action = agent.act(obs)
+        if any(e.kind is EventKind.MAP_RESET for e in agent.trace[-1].events):
+            explored.append(int(agent.occupancy.explored.sum()))
+        if action is DiscreteAction.STOP:
+            break
+        obs = world.step(action)
+    assert action is DiscreteAction.STOP
+    return agent, explored
+
+
+def test_a_map_that_cuts_the_robot_off_is_reset_before_giving_up(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # No frontier is ever big enough, so the agent soon has nothing to explore. When
+    # the map cuts it off from the path it drove (here the share is scripted; the
+    # computation has its own tests), it forgets the map beyond 1 m and explores on,
+    # at most max_resets times, before it stops.
+    plain, _ = _cut_off_episode(0, monkeypatch)
+    agent, explored = _cut_off_episode(2, monkeypatch)
+    for a, n in ((plain, 0), (agent, 2)):
+        assert a.stop_reason is StopReason.NOTHING_TO_EXPLORE
+        assert kinds(a).count(EventKind.MAP_RESET) == n == a.map_reset.resets
+    # Each reset left only the disk around the robot explored (radius 1 m: < pi m^2),
+    # where the look-around had swept far more.
+    assert float(plain.occupancy.explored.sum()) * 0.05**2 > 3 * math.pi
+    assert len(explored) == 2 and all(n * 0.05**2 <= math.pi * 1.05**2 for n in explored)
+    assert agent.trace[-1].step > plain.trace[-1].step  # it went on after the resets

@@ -211,3 +211,37 @@ def test_chroma_distance_ignores_camera_colour_and_sees_other_colours() -> None:
     assert chroma(gains) < 0.02 and chroma(gamma) < 0.08  # measured 0.005, 0.047
     other_floor = np.where(np.arange(64)[:, None, None] < 32, [0.9, 0.9, 1.0], [0.5, 0.8, 0.9])
     assert chroma(np.clip(grey * other_floor, 0, 255).astype(np.uint8)) > 0.2  # 0.45
+
+
+def _strong_left_faint_right() -> np.ndarray:
+    """A photo whose structure is all in its left half: the texture at full contrast
+    there, at a tenth of it on the right (a bare floor or wall)."""
+    grey = TEX.astype(np.float64)
+    out = grey.copy()
+    out[:, 32:] = 128 + 0.1 * (grey[:, 32:] - 128)
+    return np.repeat(out[:, :, None], 3, axis=2).astype(np.uint8)
+
+
+def test_structure_coverage_weighs_the_covered_pixels_by_what_they_show() -> None:
+    photo = _strong_left_faint_right()
+    full = view_agreement(photo, PLANE, K, np.eye(4), photo, K, np.eye(4))
+    assert full.structure_coverage == 1.0 and full.coverage == 1.0
+    # Depth only in the right half: half the area, almost none of the structure, and
+    # the faint half still correlates perfectly, so the NCC alone cannot tell.
+    right = PLANE.copy()
+    right[:, :32] = 0.0
+    faint = view_agreement(photo, right, K, np.eye(4), photo, K, np.eye(4))
+    assert faint.coverage == pytest.approx(0.5)
+    assert faint.ncc > 0.7  # above the arrival check's 0.65
+    assert faint.structure_coverage < 0.05
+    left = PLANE.copy()
+    left[:, 32:] = 0.0
+    strong = view_agreement(photo, left, K, np.eye(4), photo, K, np.eye(4))
+    assert strong.coverage == pytest.approx(0.5) and strong.structure_coverage > 0.95
+    # A flat photo has no structure to weigh by: it is the area coverage.
+    flat = np.full((64, 64, 3), 90, np.uint8)
+    a = view_agreement(IMG, right, K, np.eye(4), flat, K, np.eye(4))
+    assert a.structure_coverage == a.coverage == pytest.approx(0.5)
+    # Nothing in view: none of either.
+    away = np.diag([-1.0, 1.0, -1.0, 1.0])
+    assert view_agreement(photo, PLANE, K, np.eye(4), photo, K, away).structure_coverage == 0.0

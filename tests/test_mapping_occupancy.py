@@ -317,3 +317,37 @@ def test_clearing_keeps_the_map_consistent(
         occ.update(make_obs(pose, render_depth(pose, K, boxes), K))
     full = traversable_from_obstacles(occ.obstacles, cfg.agent_radius_m / cfg.cell_m)
     np.testing.assert_array_equal(occ.traversable, full)
+
+
+def test_forget_outside_keeps_a_disk_and_leaves_the_rest_unknown() -> None:
+    from anyimagenav.mapping.occupancy import traversable_from_obstacles
+
+    near: Box = (0.6, 0.7, -0.1, 0.1, 0.0, 2.0)  # 0.6 m ahead: inside a 1 m disk
+    far: Box = (2.0, 2.2, -3.0, 3.0, 0.0, 2.0)
+    occ = OccupancyMap(spec=SPEC)
+    pose = level_pose(0.0, 0.0, 0.0)
+    for p in (pose, level_pose(0.0, 0.0, 0.7)):
+        occ.update(make_obs(p, render_depth(p, K, [near, far]), K))
+    assert occ.obstacles[cell(occ.spec, 2.02, 1.5)] and occ.explored[cell(occ.spec, 1.5, 1.2)]
+    before, spec = occ.traversable.copy(), occ.spec
+    # A disk holding the whole map changes nothing, the dilation included.
+    occ.forget_outside(np.zeros(2), 100.0)
+    np.testing.assert_array_equal(occ.traversable, before)
+    occ.forget_outside(np.zeros(2), 1.0)
+    assert occ.obstacles[cell(occ.spec, 0.62, 0.0)] and occ.explored[cell(occ.spec, 0.3, 0.0)]
+    assert (
+        not occ.obstacles[cell(occ.spec, 2.02, 0.0)] and not occ.explored[cell(occ.spec, 1.5, 0.3)]
+    )
+    assert occ.obstacle_hits[cell(occ.spec, 2.02, 1.5)] == 0
+    assert occ.traversable[cell(occ.spec, 1.9, 0.0)]  # the far wall's margin is free again
+    np.testing.assert_array_equal(
+        occ.traversable, traversable_from_obstacles(occ.obstacles, 0.18 / 0.05)
+    )
+    assert occ.spec == spec  # the grid keeps its extent
+    with pytest.raises(ConfigError, match="radius_m"):
+        occ.forget_outside(np.zeros(2), -1.0)
+    # The map keeps working incrementally after it.
+    occ.update(make_obs(pose, render_depth(pose, K, [near, far]), K))
+    np.testing.assert_array_equal(
+        occ.traversable, traversable_from_obstacles(occ.obstacles, 0.18 / 0.05)
+    )

@@ -76,6 +76,7 @@ def check(
     goal_rgb: np.ndarray = IMG,
     photometric: bool = True,
     estimate: np.ndarray | None = EYE,
+    depth: np.ndarray | None = None,
     **cfg: Any,
 ) -> tuple[ArrivalCheck, Any, list]:
     arrival = ArrivalCheck(
@@ -85,7 +86,8 @@ def check(
         GeometryGuard(CascadeConfig()),
         photometric=photometric,
     )
-    cur = Observation(rgb, np.ones((64, 64), np.float32), np.eye(4), K)
+    depth = np.ones((64, 64), np.float32) if depth is None else depth
+    cur = Observation(rgb, depth, np.eye(4), K)
     notes: list = []
     res = arrival.check(
         np.zeros(2),
@@ -160,6 +162,38 @@ def test_a_view_lacking_part_of_the_photo_is_rejected() -> None:
     assert "structured parts" in res.reason and arrival.guard.calls == 0
     # Disabled: the geometric check decides.
     _, res, _ = check(Verifier(), Localizer(0.1), rgb=part, photometric_min_cell_ncc=-1.0)
+    assert res.verdict is ArrivalVerdict.CONFIRMED
+
+
+def test_a_view_covering_little_of_the_photos_structure_is_rejected() -> None:
+    # The goal photo's left half shows a high-contrast picture, its right half a bare
+    # wall of faint texture. The frame has depth only on the right: it covers half
+    # the photo's area and agrees there perfectly, but holds almost none of what the
+    # photo shows (a target snapped out of an obstacle, the furniture out of view).
+    photo = IMG.copy()
+    photo[:, 32:] = (128 + 0.2 * (IMG[:, 32:].astype(np.float64) - 128)).astype(np.uint8)
+    depth = np.ones((64, 64), np.float32)
+    depth[:, :32] = 0.0
+    arrival, res, _ = check(
+        Verifier(crash=True), Localizer(0.0), rgb=photo, goal_rgb=photo, depth=depth
+    )
+    assert res.verdict is ArrivalVerdict.REJECTED and not res.verify_called
+    assert res.coverage == pytest.approx(0.5) and res.ncc is not None and res.ncc > 0.75
+    assert "structure" in res.reason and arrival.guard.calls == 0
+    # Disabled, the NCC passes and the geometric check decides.
+    _, res, _ = check(
+        Verifier(),
+        Localizer(0.1),
+        rgb=photo,
+        goal_rgb=photo,
+        depth=depth,
+        photometric_min_structure=0.0,
+    )
+    assert res.verdict is ArrivalVerdict.CONFIRMED
+    # The picture's half in view: confirmed with the default.
+    depth = np.ones((64, 64), np.float32)
+    depth[:, 32:] = 0.0
+    _, res, _ = check(Verifier(), Localizer(0.1), rgb=photo, goal_rgb=photo, depth=depth)
     assert res.verdict is ArrivalVerdict.CONFIRMED
 
 

@@ -96,6 +96,7 @@ class AnyImageNavAgent:
         self.scans, self.denoiser, self.holds = p.scans, p.denoiser, p.holds
         self.evidence = p.evidence
         self.scan_matcher = p.scan_matcher
+        self.map_reset = p.map_reset
         self._modes: dict[NavState, _Mode] = {
             NavState.LOOK_AROUND: self._look_around,
             NavState.EXPLORE: lambda xy, yaw, rec: None,
@@ -129,6 +130,7 @@ class AnyImageNavAgent:
             step.reset()
         self.scans.reset()
         self.evidence.reset()
+        self.map_reset.reset()
         self.trace: list[StepRecord] = []
         """One :class:`StepRecord` per :meth:`act` call of the current episode (diagnostics)."""
         self.state = NavState.LOOK_AROUND if self.config.explore.look_around else NavState.EXPLORE
@@ -205,6 +207,7 @@ class AnyImageNavAgent:
         self._perceive(obs, rec)
         moved = self.stuck.observe(xy, self.motion.forward_command(self._last_action), collided=obs.collided)  # fmt: skip
         self.costmap.begin_step(xy, yaw, moved, rec.events)
+        self.map_reset.note_position(xy)
         action = self._decide(xy, yaw, rec)
         if action is DiscreteAction.STOP:
             self.state = NavState.STOP
@@ -285,6 +288,11 @@ class AnyImageNavAgent:
             self._enter_scan()
             rec.states.append(NavState.LOOK_AROUND)
         elif out.status is FallbackStatus.GIVE_UP:
+            if self.map_reset.maybe_reset(self.costmap, xy, rec.events):
+                # The map cut the robot off from its own path: explore the rebuilt one.
+                self.explorer.forget_targets()
+                self.scans.frontier_found()
+                return self.motion.turn_step()
             if self._last_resort is None and self._pursue_best_estimate(rec):
                 action = self._approach(xy, yaw, rec)
                 if action is not None:

@@ -26,6 +26,7 @@ from anyimagenav.navigation import (
     Costmap,
     GeometryGuard,
     GoalEstimate,
+    MapReset,
     MotionAdapter,
     ScanScheduler,
     StuckMonitor,
@@ -62,6 +63,7 @@ class AgentParts:
     arrival: ArrivalCheck
     stuck: StuckMonitor
     scans: ScanScheduler
+    map_reset: MapReset
 
 
 def resolve_backends(
@@ -133,4 +135,5 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
         arrival=ArrivalCheck(cfg.approach, verifier, localizer, guard, photometric=True),
         stuck=StuckMonitor(cfg.stuck, motion),
         scans=ScanScheduler(cfg.explore),
+        map_reset=MapReset(cfg.map_reset),
     )

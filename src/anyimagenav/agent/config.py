@@ -26,6 +26,7 @@ from anyimagenav.navigation.approach import ApproachConfig
 from anyimagenav.navigation.cascade import CascadeConfig
 from anyimagenav.navigation.evidence import EvidenceConfig
 from anyimagenav.navigation.hold import HoldConfig
+from anyimagenav.navigation.map_reset import MapResetConfig
 from anyimagenav.navigation.motion import ActionConfig, ActionMode
 from anyimagenav.navigation.scan import ExploreConfig
 from anyimagenav.navigation.stuck import StuckConfig
@@ -128,6 +129,10 @@ class AgentConfig:
     """Last-meter driving and heading alignment."""
     stuck: StuckConfig = field(default_factory=StuckConfig)
     """Stuck detection and recovery."""
+    map_reset: MapResetConfig = field(default_factory=MapResetConfig)
+    """With no frontier left and the map cutting the robot off from the places it drove
+    through (drifting odometry, depth noise), forget the map beyond a metre and explore
+    again (:class:`~anyimagenav.navigation.MapReset`); ``max_resets`` 0 disables it."""
     evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
     """With nothing left to explore, drive to the best-supported registration of the
     episode and stop there instead of where the agent stands."""

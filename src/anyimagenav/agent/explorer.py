@@ -128,6 +128,11 @@ class Explorer:
         self._target_failures = 0
         self._scorer.reset()
 
+    def forget_targets(self) -> None:
+        """The map was rebuilt: drop the current target and the unreachable ones."""
+        self.abandon_target()
+        self._blacklist = []
+
     def mark_reached(self) -> None:
         """The current target was reached: drop it (and never pick it again)."""
         self.abandon_target()

@@ -56,6 +56,14 @@ class ViewAgreement:
     spread fitted to the frame's: gamma and saturation mostly do). About 0.01-0.05
     at the same place, 0.1-0.2 when a wooden floor is compared with a tiled one;
     0 when no cell is covered that well."""
+    structure_coverage: float = 0.0
+    """Fraction of the photo's *structure* the frame covers: the share of the photo's
+    band-passed energy (over the whole photo, the band-pass of ``highpass_sigma_px``;
+    the mean removed without it) that lies on covered pixels. ``coverage`` counts
+    pixels, this weighs them by what they show: a frame that covers a third of the
+    photo, all of it bare floor, while the photo's furniture falls outside, covers
+    a third of its area and almost none of its structure, and its NCC says nothing
+    about the furniture. Equals ``coverage`` for a flat photo."""
 
 
 def _channels(rgb: NDArray[np.uint8], colour: bool) -> list[NDArray[np.float64]]:
@@ -258,6 +266,8 @@ class _Prepared:
     """(M, 3) the frame's valid pixels' colour in [0, 1]."""
     photo_rgb: NDArray[np.float64]
     """(th, tw, 3) the photo's colour, area-resized."""
+    structure: NDArray[np.float64]
+    """(th, tw) the photo's band-passed energy per pixel."""
     k_dst: CameraIntrinsics
     tw: int
     th: int
@@ -275,6 +285,7 @@ def _prepare(
     blur_sigma_px: float,
     depth_range_m: tuple[float, float],
     colour: bool,
+    highpass_sigma_px: float | None,
 ) -> _Prepared:
     """Validate the inputs and do the pose-independent work once."""
     if width < 8:
@@ -329,6 +340,7 @@ def _prepare(
         targets=targets,
         rgb=rgb,
         photo_rgb=photo_small,
+        structure=_photo_structure(targets, highpass_sigma_px),
         k_dst=k_photo.scaled(tw, th),
         tw=tw,
         th=th,
@@ -368,9 +380,10 @@ def _score(
     mask[lin] = 1.0
     mask = mask.reshape(th, tw)
     coverage = float(mask.mean())
+    structure = _structure_share(prep.structure, mask, coverage)
     sel = mask > 0
     if sel.sum() < 16:
-        return ViewAgreement(0.0, coverage)
+        return ViewAgreement(0.0, coverage, structure_coverage=structure)
     wsum = _blur(mask, blur_sigma_px)
     # Grid cells the frame covers at least half of.
     cell = _cell_index((th, tw), cells)
@@ -410,7 +423,32 @@ def _score(
     chroma = _cell_chroma_distances(
         rendered_rgb.reshape(th, tw, 3), prep.photo_rgb, sel, cell, covered, usable
     )
-    return ViewAgreement(ncc, coverage, worst, float(chroma.mean()) if chroma.size else 0.0)
+    return ViewAgreement(
+        ncc, coverage, worst, float(chroma.mean()) if chroma.size else 0.0, structure
+    )
+
+
+def _structure_share(
+    energy: NDArray[np.float64], mask: NDArray[np.float64], coverage: float
+) -> float:
+    """Share of the photo's band-passed ``energy`` (th, tw) on the covered ``mask``."""
+    total = float(energy.sum())
+    if total <= 1e-12:
+        return coverage
+    return float(min(1.0, (energy * mask).sum() / total))
+
+
+def _photo_structure(
+    targets: list[NDArray[np.float64]], highpass_sigma_px: float | None
+) -> NDArray[np.float64]:
+    """(th, tw) the photo's band-passed energy per pixel, averaged over its channels."""
+    energy = np.zeros(targets[0].shape)
+    for photo in targets:
+        detail = (
+            photo - _blur(photo, highpass_sigma_px) if highpass_sigma_px else photo - photo.mean()
+        )
+        energy += detail * detail
+    return energy / len(targets)
 
 
 @dataclass(frozen=True, slots=True)
@@ -496,6 +534,7 @@ def best_view_agreement(
         blur_sigma_px=blur_sigma_px,
         depth_range_m=depth_range_m,
         colour=colour,
+        highpass_sigma_px=highpass_sigma_px,
     )
     right = base[:3, 0].copy()
     fwd = base[:3, 2].copy()

@@ -516,6 +516,38 @@ class OccupancyMap:
         grown = ndimage.binary_dilation(seed, structure=disk_structure(radius))
         self._blocked[r0:r1, c0:c1] |= grown
 
+    def forget_outside(self, xy_m: NDArray[np.float64], radius_m: float) -> None:
+        """Forget the map beyond ``radius_m`` of ``xy_m``: those cells become unknown.
+
+        ROS move_base's "aggressive reset" of the obstacle layer: when the map no
+        longer agrees with where the robot has been (drifting odometry has smeared
+        walls across its own path), it is rebuilt from the frames that follow. The
+        grid keeps its extent; obstacle hits and the explored sweep are dropped
+        outside the disk and the traversable grid is derived again.
+
+        Args:
+            xy_m: (2,) the centre of the part kept, metres (where the robot stands).
+            radius_m: Radius of the part kept (>= 0).
+
+        Raises:
+            ConfigError: A negative or non-finite ``radius_m``, or no grid yet.
+        """
+        if not (math.isfinite(radius_m) and radius_m >= 0):
+            raise ConfigError(f"forget_outside: radius_m must be finite and >= 0, got {radius_m}")
+        centre = as_array("xy_m", np.asarray(xy_m, dtype=np.float64), (2,))
+        spec = self.spec
+        keep = np.zeros(spec.shape, dtype=bool)
+        mask = disk_mask(spec, centre, radius_m)
+        if mask is not None:
+            (r0, r1, c0, c1), m = mask
+            keep[r0:r1, c0:c1] = m
+        self._hits[~keep] = 0
+        self._explored &= keep
+        self._obst &= keep
+        radius_cells = self.config.agent_radius_m / self.config.cell_m
+        self._blocked = ~traversable_from_obstacles(self._obst, radius_cells)
+        self._traversable = None
+
     def mark_explored_disk(self, xy_m: NDArray[np.float64], radius_m: float) -> None:
         """Mark the cells whose centres lie within ``radius_m`` of ``xy_m`` as explored."""
         spec = self.spec

@@ -45,6 +45,7 @@ from anyimagenav.navigation.costmap import BlockedCells, Costmap, disk_mask
 from anyimagenav.navigation.events import Event, EventKind
 from anyimagenav.navigation.evidence import EvidenceConfig, GoalEvidence, GoalSighting
 from anyimagenav.navigation.hold import HoldConfig, HoldScheduler
+from anyimagenav.navigation.map_reset import MapReset, MapResetConfig
 from anyimagenav.navigation.motion import ActionConfig, ActionMode, MotionAdapter
 from anyimagenav.navigation.scan import (
     ExploreConfig,
@@ -95,6 +96,8 @@ __all__ = [
     "GoalSighting",
     "HoldConfig",
     "HoldScheduler",
+    "MapReset",
+    "MapResetConfig",
     "MotionAdapter",
     "PlacementStatus",
     "ScanScheduler",

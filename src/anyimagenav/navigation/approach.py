@@ -99,6 +99,16 @@ class ApproachConfig:
     photometric_min_coverage: float = 0.25
     """The photometric check judges only when the re-rendered frame covers at least
     this fraction of the goal photo (a much wider goal camera, or depth out of range)."""
+    photometric_min_structure: float = 0.25
+    """When it judges, the re-rendered frame must also cover at least this share of the
+    goal photo's structure (:attr:`~anyimagenav.geometry.ViewAgreement.structure_coverage`:
+    the photo's band-passed energy on the covered pixels), or the arrival fails: the
+    robot stands where the estimate says the photo was taken, so at the right place its
+    view holds what the photo shows. Measured on the development splits (185 arrival
+    checks of the reference agent): at the goal at least 0.40 (wide Instance goal
+    cameras; 5th percentile 0.66 clean, 0.68 with the standard noise); the wrong
+    arrival that passed the NCC checks with a third of the photo's area covered, all
+    of it bare floor, covered 0.09 of its structure. 0 disables it."""
     max_confirmations: int = 3
     """Geometric arrival checks (backend calls) per episode; after that only the
     photometric check (no backend call) guards STOP."""
@@ -145,6 +155,8 @@ class ApproachConfig:
             check_positive("ApproachConfig", name, getattr(self, name), zero_ok=True)
         if not 0.0 <= self.photometric_min_coverage <= 1.0:
             raise ConfigError("ApproachConfig.photometric_min_coverage must be in [0, 1]")
+        if not 0.0 <= self.photometric_min_structure <= 1.0:
+            raise ConfigError("ApproachConfig.photometric_min_structure must be in [0, 1]")
         if self.max_confirmations < 0:
             raise ConfigError("ApproachConfig.max_confirmations must be >= 0")
         check_positive(

@@ -14,6 +14,9 @@ Two confirmations before STOP (both beyond the paper, see docs/components/agent.
   standard sensor noise, elsewhere at most 0.34 (0.37 with noise). Every
   structured cell of a 4 x 4 grid must agree as well (``worst_cell_ncc``): a
   repeated wall texture matches overall, the photo's picture or doorway does not.
+  And the frame must hold at least ``photometric_min_structure`` of the photo's
+  band-passed structure (``structure_coverage``): an NCC over bare floor says
+  nothing about the furniture the photo shows.
   It costs no backend call and runs on every arrival;
 * geometric (one backend call, ``max_confirmations`` per episode): the short
   window, whose newest frame now looks along the estimated goal heading, is
@@ -78,6 +81,8 @@ class ArrivalResult:
     """Fraction of the goal photo the re-rendered frame covered (None: not run)."""
     cell_ncc: float | None = None
     """The photometric score's worst structured part (None: not applicable or not run)."""
+    structure_coverage: float | None = None
+    """Share of the goal photo's structure the re-rendered frame covered (None: not run)."""
     offset_m: float = math.inf
     """Where the goal registers, metres from the agent (inf: it did not)."""
     verification: VerificationResult | None = None
@@ -125,6 +130,11 @@ def photometric_match(
 
 def _photometric_failure(a: ViewAgreement, ap: ApproachConfig) -> str | None:
     """Why the re-rendered frame does not match the goal photo (None: it does)."""
+    if a.structure_coverage < ap.photometric_min_structure:
+        return (
+            f"covers {a.structure_coverage:.2f} of the goal photo's structure "
+            f"(< {ap.photometric_min_structure}; {a.coverage:.2f} of its area)"
+        )
     if a.ncc < ap.photometric_min_ncc:
         return f"matches the goal photo with NCC {a.ncc:.2f} < {ap.photometric_min_ncc}"
     if a.worst_cell_ncc < ap.photometric_min_cell_ncc:
@@ -213,7 +223,7 @@ class ArrivalCheck:
             current, frames = memory.frames[-1], memory.short().frames
         else:
             current, frames = memory[-1], tuple(memory)
-        ncc = coverage = cell_ncc = None
+        ncc = coverage = cell_ncc = structure = None
         if (
             self.photometric
             and ap.photometric_min_ncc > -1.0
@@ -233,7 +243,7 @@ class ArrivalCheck:
                 min_coverage=ap.photometric_min_coverage,
                 accept=lambda a: _photometric_failure(a, ap) is None,
             ).agreement
-            coverage = agreement.coverage
+            coverage, structure = agreement.coverage, agreement.structure_coverage
             if coverage >= ap.photometric_min_coverage:
                 ncc, cell_ncc = agreement.ncc, agreement.worst_cell_ncc
                 why = _photometric_failure(agreement, ap)
@@ -244,20 +254,25 @@ class ArrivalCheck:
                         ncc=ncc,
                         coverage=coverage,
                         cell_ncc=cell_ncc,
+                        structure_coverage=structure,
                     )
                 notes.append(
                     Event(
                         EventKind.ARRIVAL_VIEW_MATCHED,
                         f"arrival view matches the goal photo (NCC {ncc:.2f}, worst part "
                         f"{cell_ncc:.2f}, colour distance {agreement.chroma_distance:.3f}, "
-                        f"coverage {coverage:.2f})",
+                        f"coverage {coverage:.2f}, structure {structure:.2f})",
                     )
                 )
         # The photometric check costs no backend call and runs on every arrival; the
         # geometric one is limited to max_confirmations per episode and by the budget.
         if self.checks >= ap.max_confirmations or self.guard.exhausted:
             return ArrivalResult(
-                ArrivalVerdict.NOT_CHECKED, ncc=ncc, coverage=coverage, cell_ncc=cell_ncc
+                ArrivalVerdict.NOT_CHECKED,
+                ncc=ncc,
+                coverage=coverage,
+                cell_ncc=cell_ncc,
+                structure_coverage=structure,
             )
         self.checks += 1
         ver = self.guard.call("confirm", lambda: self.verifier.verify(frames, goal), step, notes)
@@ -267,6 +282,7 @@ class ArrivalCheck:
                 ncc=ncc,
                 coverage=coverage,
                 cell_ncc=cell_ncc,
+                structure_coverage=structure,
                 verify_called=True,
             )
         offset = math.inf
@@ -292,6 +308,7 @@ class ArrivalCheck:
                 ncc=ncc,
                 coverage=coverage,
                 cell_ncc=cell_ncc,
+                structure_coverage=structure,
                 offset_m=offset,
                 verification=ver,
                 verify_called=True,
@@ -304,6 +321,7 @@ class ArrivalCheck:
             ncc=ncc,
             coverage=coverage,
             cell_ncc=cell_ncc,
+            structure_coverage=structure,
             offset_m=offset,
             verification=ver,
         )
@@ -316,6 +334,7 @@ class ArrivalCheck:
         ncc: float | None,
         coverage: float | None = None,
         cell_ncc: float | None = None,
+        structure_coverage: float | None = None,
         offset_m: float = math.inf,
         verification: VerificationResult | None = None,
     ) -> ArrivalResult:
@@ -326,6 +345,7 @@ class ArrivalCheck:
             ncc=ncc,
             coverage=coverage,
             cell_ncc=cell_ncc,
+            structure_coverage=structure_coverage,
             offset_m=offset_m,
             verification=verification,
             verify_called=verification is not None,

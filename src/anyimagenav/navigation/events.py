@@ -43,6 +43,7 @@ class EventKind(enum.Enum):
     RECOVERIES_EXHAUSTED = "recoveries_exhausted"
     NO_FRONTIER = "no_frontier"
     BLOCKED_CLEARED = "blocked_cleared"
+    MAP_RESET = "map_reset"
     PLANNER_ERROR = "planner_error"
     STEP_BUDGET = "step_budget"
 
