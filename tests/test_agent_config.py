@@ -114,3 +114,15 @@ def test_the_evaluated_agent_plans_for_the_simulated_body() -> None:
     # An explicit agent setting still wins (a robot that plans with extra margin).
     margin, _, _ = build_configs({"agent": {"body_radius_m": 0.22}})
     assert margin.body_radius_m == 0.22
+
+
+def test_the_agents_call_budget_follows_its_step_budget() -> None:
+    from anyimagenav.agent import AnyImageNavAgent
+    from anyimagenav.navigation import CascadeConfig
+
+    for steps, budget in ((500, 150), (1000, 300)):
+        agent = AnyImageNavAgent(AgentConfig(max_steps=steps))
+        assert agent.guard.config.max_geometry_calls == budget
+        assert agent.cascade.config.max_geometry_calls == budget  # the same guard's
+    fixed = AgentConfig(max_steps=1000, cascade=CascadeConfig(max_geometry_calls=150))
+    assert AnyImageNavAgent(fixed).guard.config.max_geometry_calls == 150

@@ -23,7 +23,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "bench_generalization.py"
-MAX_GEOMETRY_CALLS = 150  # CascadeConfig.max_geometry_calls default
+# The call budget: CascadeConfig.geometry_calls_per_step (0.3) x the task's step budget.
+MAX_GEOMETRY_CALLS = {"imagenav": 150, "instance_imagenav": 300}
 
 pytestmark = pytest.mark.slow
 
@@ -49,7 +50,7 @@ def test_run_is_complete_and_bounded(e2e: dict[str, Any]) -> None:
     assert e2e["n_episodes"] == 15 and len(recs) == 15
     assert all(r["status"] == "ok" for r in recs)
     assert {r["task"] for r in recs} == {"imagenav", "instance_imagenav"}
-    assert all(0 < r["geometry_calls"] <= MAX_GEOMETRY_CALLS for r in recs)
+    assert all(0 < r["geometry_calls"] <= MAX_GEOMETRY_CALLS[r["task"]] for r in recs)
     assert all(r["failure"] is None for r in recs if r["metrics"]["success"])
     # Every episode carries its ground-truth funnel.
     assert all("stage" in r["extra"]["funnel"] for r in recs)

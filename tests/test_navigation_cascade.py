@@ -149,6 +149,32 @@ def test_budget_is_noted_once_per_step() -> None:
     assert c.guard.calls == 1 and c.guard.exhausted
 
 
+def test_the_call_budget_scales_with_the_step_budget() -> None:
+    from anyimagenav.errors import ConfigError
+
+    cfg = CascadeConfig()
+    assert cfg.max_geometry_calls is None and cfg.call_budget == 150  # undecided
+    assert cfg.for_steps(500).max_geometry_calls == 150  # ImageNav
+    assert cfg.for_steps(1000).max_geometry_calls == 300  # Instance ImageNav
+    assert CascadeConfig(geometry_calls_per_step=0.1).for_steps(35).call_budget == 4
+    assert cfg.for_steps(1).max_geometry_calls == 1  # at least one call
+    fixed = CascadeConfig(max_geometry_calls=10)
+    assert fixed.for_steps(1000) is fixed and fixed.call_budget == 10
+    guard = GeometryGuard(cfg.for_steps(10))  # 3 calls
+    notes: list = []
+    for i in range(3):
+        assert not guard.exhausted
+        guard.call("verify", lambda: None, step=i, notes=notes)
+    assert guard.exhausted and guard.calls == 3
+    for bad in (
+        {"max_geometry_calls": -1},
+        {"max_geometry_calls": 1.5},
+        {"geometry_calls_per_step": 0.0},
+    ):
+        with pytest.raises(ConfigError):
+            CascadeConfig(**bad)  # type: ignore[arg-type]
+
+
 def test_guard_isolates_faults_and_timeouts(monkeypatch: pytest.MonkeyPatch) -> None:
     import anyimagenav.navigation.cascade as cascade_mod
 

@@ -99,7 +99,7 @@ def build_parts(cfg: AgentConfig, geometry_backend: GeometryBackend) -> AgentPar
     )
     occupancy = OccupancyMap(cfg.occupancy_config())
     motion = MotionAdapter(cfg.actions)
-    cascade_cfg = cfg.cascade.for_backend(geometry_backend)
+    cascade_cfg = cfg.cascade.for_backend(geometry_backend).for_steps(cfg.max_steps)
     guard = GeometryGuard(cascade_cfg)
     blocked = BlockedCells(
         cfg.stuck.blocked_radius_m,

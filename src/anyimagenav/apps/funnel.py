@@ -42,6 +42,7 @@ from anyimagenav.eval.funnel import funnel_stage
 from anyimagenav.eval.metrics import heading_error_deg
 from anyimagenav.geometry.camera import unproject_depth
 from anyimagenav.geometry.transforms import yaw_of
+from anyimagenav.navigation.cascade import CascadeConfig
 from anyimagenav.navigation.events import EventKind
 from anyimagenav.sim.base import GoalImage, Simulator
 from anyimagenav.types import CameraIntrinsics, Observation
@@ -255,7 +256,7 @@ def _verification_events(agent: Any) -> _AgentAccount:
                     out.unconfirmed_why = "confirm_on_arrival off"
                 elif len(out.arrival_checks) >= ap.max_confirmations:
                     out.unconfirmed_why = f"max_confirmations ({ap.max_confirmations}) used up"
-                elif int(getattr(agent, "geometry_calls", 0)) >= cascade.max_geometry_calls:
+                elif int(getattr(agent, "geometry_calls", 0)) >= _call_budget(agent, cascade):
                     out.unconfirmed_why = "geometry budget exhausted"
                 else:
                     out.unconfirmed_why = out.stop_reason or "unknown"
@@ -483,3 +484,10 @@ def episode_funnel(
     }
     fields["stage"] = funnel_stage(fields, success=success)
     return fields
+
+
+def _call_budget(agent: object, cascade: CascadeConfig) -> int:
+    """The budget the agent's guard runs with (decided for its step budget), else the config's."""
+    guard = getattr(agent, "guard", None)
+    config = getattr(guard, "config", None)
+    return int(config.call_budget if isinstance(config, CascadeConfig) else cascade.call_budget)

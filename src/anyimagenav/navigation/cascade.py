@@ -48,6 +48,8 @@ _LOG = logging.getLogger(__name__)
 COOLDOWN_CHEAP_STEPS = 1
 """``verify_cooldown_steps`` decided for a backend with cheap calls (verify every second step)."""
 COOLDOWN_GATED_STEPS = 2
+# The call budget of a config not yet decided for a step budget (0.3 x 500 steps).
+DEFAULT_CALL_BUDGET = 150
 """``verify_cooldown_steps`` decided for any other backend (and while undecided)."""
 T = TypeVar("T")
 E = TypeVar("E")
@@ -65,8 +67,16 @@ class CascadeConfig:
     """After a backend fault (exception, timeout, non-finite output), wait this many steps."""
     refine_every_steps: int = 1
     """During the approach, re-evaluate S_conf every this many steps (paper: every step)."""
-    max_geometry_calls: int = 150
-    """Hard budget of geometry-backend calls per episode (verification + localization)."""
+    max_geometry_calls: int | None = None
+    """Hard budget of geometry-backend calls per episode (verification + localization,
+    arrival checks included). None: ``geometry_calls_per_step`` times the agent's step
+    budget (:meth:`CascadeConfig.for_steps`): 150 of ImageNav's 500 steps, 300 of
+    Instance ImageNav's 1000; ``DEFAULT_CALL_BUDGET`` (150) while undecided."""
+    geometry_calls_per_step: float = 0.3
+    """The budget per step of the episode when ``max_geometry_calls`` is None. A fixed
+    150 let a 1,000-step Instance ImageNav episode spend its calls by step 300 and drive
+    the rest blind: development episodes came within 0.4 m of the goal, its photo in
+    full view, after the last call."""
     geometry_timeout_s: float | None = 10.0
     """A call that takes longer is treated as a fault and its result discarded
     (Python cannot pre-empt a running call; a robot should also bound it inside the backend)."""
@@ -101,8 +111,16 @@ class CascadeConfig:
             value = getattr(self, name)
             if value is not None and value < 0:
                 raise ConfigError(f"CascadeConfig.{name} must be >= 0")
-        if self.refine_every_steps < 1 or self.max_geometry_calls < 0:
-            raise ConfigError("CascadeConfig: refine_every_steps >= 1, max_geometry_calls >= 0")
+        if self.refine_every_steps < 1:
+            raise ConfigError("CascadeConfig.refine_every_steps must be >= 1")
+        calls = self.max_geometry_calls
+        if calls is not None and not (
+            isinstance(calls, int) and not isinstance(calls, bool) and calls >= 0
+        ):
+            raise ConfigError(
+                f"CascadeConfig.max_geometry_calls must be an int >= 0 or None, got {calls!r}"
+            )
+        check_positive("CascadeConfig", "geometry_calls_per_step", self.geometry_calls_per_step)
         if self.geometry_timeout_s is not None:
             check_positive("CascadeConfig", "geometry_timeout_s", self.geometry_timeout_s)
 
@@ -122,6 +140,22 @@ class CascadeConfig:
             if self.verify_cooldown_steps is None
             else self.verify_cooldown_steps,
         )
+
+    def for_steps(self, max_steps: int) -> CascadeConfig:
+        """This config with ``max_geometry_calls`` decided for an episode of ``max_steps``
+        (``geometry_calls_per_step`` times it, at least 1; unchanged when set)."""
+        if self.max_geometry_calls is not None:
+            return self
+        return replace(
+            self, max_geometry_calls=max(1, round(self.geometry_calls_per_step * max_steps))
+        )
+
+    @property
+    def call_budget(self) -> int:
+        """``max_geometry_calls`` (``DEFAULT_CALL_BUDGET`` while undecided)."""
+        if self.max_geometry_calls is None:
+            return DEFAULT_CALL_BUDGET
+        return self.max_geometry_calls
 
     @property
     def cooldown_steps(self) -> int:
@@ -153,8 +187,8 @@ class GeometryGuard:
 
     @property
     def exhausted(self) -> bool:
-        """Whether ``max_geometry_calls`` calls were made."""
-        return self.calls >= self.config.max_geometry_calls
+        """Whether the call budget (:attr:`CascadeConfig.call_budget`) was spent."""
+        return self.calls >= self.config.call_budget
 
     def cooling_down(self, step: int) -> bool:
         """Whether ``step`` is inside a fault cool-down."""
