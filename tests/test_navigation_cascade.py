@@ -156,11 +156,11 @@ def test_the_call_budget_scales_with_the_step_budget() -> None:
     assert cfg.max_geometry_calls is None and cfg.call_budget == 150  # undecided
     assert cfg.for_steps(500).max_geometry_calls == 150  # ImageNav
     assert cfg.for_steps(1000).max_geometry_calls == 300  # Instance ImageNav
-    assert CascadeConfig(geometry_calls_per_step=0.1).for_steps(35).call_budget == 4
-    assert cfg.for_steps(1).max_geometry_calls == 1  # at least one call
+    assert CascadeConfig(geometry_calls_per_step=0.5).for_steps(700).call_budget == 350
+    assert cfg.for_steps(200).max_geometry_calls == 150  # shorter episodes keep 150
     fixed = CascadeConfig(max_geometry_calls=10)
     assert fixed.for_steps(1000) is fixed and fixed.call_budget == 10
-    guard = GeometryGuard(cfg.for_steps(10))  # 3 calls
+    guard = GeometryGuard(CascadeConfig(max_geometry_calls=3))
     notes: list = []
     for i in range(3):
         assert not guard.exhausted

@@ -48,7 +48,8 @@ _LOG = logging.getLogger(__name__)
 COOLDOWN_CHEAP_STEPS = 1
 """``verify_cooldown_steps`` decided for a backend with cheap calls (verify every second step)."""
 COOLDOWN_GATED_STEPS = 2
-# The call budget of a config not yet decided for a step budget (0.3 x 500 steps).
+# The call budget of a config not yet decided for a step budget, and the least one
+# decided (0.3 x ImageNav's 500 steps): an episode of fewer steps keeps 150 calls.
 DEFAULT_CALL_BUDGET = 150
 """``verify_cooldown_steps`` decided for any other backend (and while undecided)."""
 T = TypeVar("T")
@@ -70,13 +71,14 @@ class CascadeConfig:
     max_geometry_calls: int | None = None
     """Hard budget of geometry-backend calls per episode (verification + localization,
     arrival checks included). None: ``geometry_calls_per_step`` times the agent's step
-    budget (:meth:`CascadeConfig.for_steps`): 150 of ImageNav's 500 steps, 300 of
-    Instance ImageNav's 1000; ``DEFAULT_CALL_BUDGET`` (150) while undecided."""
+    budget, and at least ``DEFAULT_CALL_BUDGET`` (150) (:meth:`CascadeConfig.for_steps`):
+    150 for ImageNav's 500 steps (and any shorter episode), 300 for Instance ImageNav's
+    1000; 150 while undecided."""
     geometry_calls_per_step: float = 0.3
-    """The budget per step of the episode when ``max_geometry_calls`` is None. A fixed
-    150 let a 1,000-step Instance ImageNav episode spend its calls by step 300 and drive
-    the rest blind: development episodes came within 0.4 m of the goal, its photo in
-    full view, after the last call."""
+    """The budget per step of the episode when ``max_geometry_calls`` is None (above the
+    150-call floor). A fixed 150 let a 1,000-step Instance ImageNav episode spend its
+    calls by step 300 and drive the rest blind: development episodes came within 0.4 m
+    of the goal, its photo in full view, after the last call."""
     geometry_timeout_s: float | None = 10.0
     """A call that takes longer is treated as a fault and its result discarded
     (Python cannot pre-empt a running call; a robot should also bound it inside the backend)."""
@@ -143,12 +145,12 @@ class CascadeConfig:
 
     def for_steps(self, max_steps: int) -> CascadeConfig:
         """This config with ``max_geometry_calls`` decided for an episode of ``max_steps``
-        (``geometry_calls_per_step`` times it, at least 1; unchanged when set)."""
+        (``geometry_calls_per_step`` times it, at least ``DEFAULT_CALL_BUDGET``; unchanged
+        when set)."""
         if self.max_geometry_calls is not None:
             return self
-        return replace(
-            self, max_geometry_calls=max(1, round(self.geometry_calls_per_step * max_steps))
-        )
+        scaled = round(self.geometry_calls_per_step * max_steps)
+        return replace(self, max_geometry_calls=max(DEFAULT_CALL_BUDGET, scaled))
 
     @property
     def call_budget(self) -> int:
