@@ -16,11 +16,13 @@ def check_positive(owner: str, name: str, value: float, *, zero_ok: bool = False
         )
 
 
-def check_count(owner: str, name: str, value: object, *, none_ok: bool = False) -> None:
-    """Raise :class:`ConfigError` naming ``owner.name`` unless ``value`` is an int >= 1
-    (not a bool; or None when ``none_ok``)."""
+def check_count(
+    owner: str, name: str, value: object, *, none_ok: bool = False, minimum: int = 1
+) -> None:
+    """Raise :class:`ConfigError` naming ``owner.name`` unless ``value`` is an int >=
+    ``minimum`` (not a bool; or None when ``none_ok``)."""
     if none_ok and value is None:
         return
-    if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+    if not (isinstance(value, int) and not isinstance(value, bool) and value >= minimum):
         also = " or None" if none_ok else ""
-        raise ConfigError(f"{owner}.{name} must be an int >= 1{also}, got {value!r}")
+        raise ConfigError(f"{owner}.{name} must be an int >= {minimum}{also}, got {value!r}")

@@ -32,7 +32,7 @@ from anyimagenav.localization.keyframes import KeyframeMemory
 from anyimagenav.localization.localizer import LastMeterLocalizer, LocalizationResult
 from anyimagenav.localization.refiner import PoseRefiner
 from anyimagenav.localization.verifier import GeometryVerifier, VerificationResult
-from anyimagenav.navigation._checks import check_positive
+from anyimagenav.navigation._checks import check_count, check_positive
 from anyimagenav.navigation.events import Event, EventKind, has_kind
 
 __all__ = [
@@ -48,10 +48,10 @@ _LOG = logging.getLogger(__name__)
 COOLDOWN_CHEAP_STEPS = 1
 """``verify_cooldown_steps`` decided for a backend with cheap calls (verify every second step)."""
 COOLDOWN_GATED_STEPS = 2
-# The call budget of a config not yet decided for a step budget, and the least one
-# decided (0.3 x ImageNav's 500 steps): an episode of fewer steps keeps 150 calls.
-DEFAULT_CALL_BUDGET = 150
 """``verify_cooldown_steps`` decided for any other backend (and while undecided)."""
+DEFAULT_CALL_BUDGET = 150
+"""The call budget of a config not yet decided for a step budget, and the least one
+decided (0.3 x ImageNav's 500 steps): an episode of fewer steps keeps 150 calls."""
 T = TypeVar("T")
 E = TypeVar("E")
 
@@ -115,13 +115,9 @@ class CascadeConfig:
                 raise ConfigError(f"CascadeConfig.{name} must be >= 0")
         if self.refine_every_steps < 1:
             raise ConfigError("CascadeConfig.refine_every_steps must be >= 1")
-        calls = self.max_geometry_calls
-        if calls is not None and not (
-            isinstance(calls, int) and not isinstance(calls, bool) and calls >= 0
-        ):
-            raise ConfigError(
-                f"CascadeConfig.max_geometry_calls must be an int >= 0 or None, got {calls!r}"
-            )
+        check_count(
+            "CascadeConfig", "max_geometry_calls", self.max_geometry_calls, none_ok=True, minimum=0
+        )
         check_positive("CascadeConfig", "geometry_calls_per_step", self.geometry_calls_per_step)
         if self.geometry_timeout_s is not None:
             check_positive("CascadeConfig", "geometry_timeout_s", self.geometry_timeout_s)

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from anyimagenav.errors import ConfigError
 from anyimagenav.mapping.occupancy import OccupancyMap
-from anyimagenav.navigation._checks import check_positive
+from anyimagenav.navigation._checks import check_count, check_positive
 from anyimagenav.navigation.costmap import Costmap
 from anyimagenav.navigation.events import Event, EventKind
 from anyimagenav.navigation.target import nearest_true
@@ -57,10 +57,7 @@ class MapResetConfig:
     starts at the nearest free cell within this distance."""
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.max_resets, int) and self.max_resets >= 0):
-            raise ConfigError(
-                f"MapResetConfig.max_resets must be an int >= 0, got {self.max_resets!r}"
-            )
+        check_count("MapResetConfig", "max_resets", self.max_resets, minimum=0)
         if not 0.0 < self.cut_off_share <= 1.0:
             raise ConfigError(
                 f"MapResetConfig.cut_off_share must be in (0, 1], got {self.cut_off_share!r}"
