@@ -120,7 +120,7 @@ def test_the_agents_call_budget_follows_its_step_budget() -> None:
     from anyimagenav.agent import AnyImageNavAgent
     from anyimagenav.navigation import CascadeConfig
 
-    for steps, budget in ((500, 150), (1000, 300)):
+    for steps, budget in ((300, 150), (500, 200), (1000, 400)):
         agent = AnyImageNavAgent(AgentConfig(max_steps=steps))
         assert agent.guard.config.max_geometry_calls == budget
         assert agent.cascade.config.max_geometry_calls == budget  # the same guard's

@@ -23,8 +23,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks" / "bench_generalization.py"
-# The call budget: CascadeConfig.geometry_calls_per_step (0.3) x the task's step budget.
-MAX_GEOMETRY_CALLS = {"imagenav": 150, "instance_imagenav": 300}
+# The call budget: CascadeConfig.geometry_calls_per_step (0.4) x the task's step budget.
+MAX_GEOMETRY_CALLS = {"imagenav": 200, "instance_imagenav": 400}
 
 pytestmark = pytest.mark.slow
 

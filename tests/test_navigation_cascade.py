@@ -154,10 +154,13 @@ def test_the_call_budget_scales_with_the_step_budget() -> None:
 
     cfg = CascadeConfig()
     assert cfg.max_geometry_calls is None and cfg.call_budget == 150  # undecided
-    assert cfg.for_steps(500).max_geometry_calls == 150  # ImageNav
-    assert cfg.for_steps(1000).max_geometry_calls == 300  # Instance ImageNav
+    assert cfg.for_steps(500).max_geometry_calls == 200  # ImageNav
+    assert cfg.for_steps(1000).max_geometry_calls == 400  # Instance ImageNav
     assert CascadeConfig(geometry_calls_per_step=0.5).for_steps(700).call_budget == 350
     assert cfg.for_steps(200).max_geometry_calls == 150  # shorter episodes keep 150
+    assert cfg.for_steps(374).max_geometry_calls == 150  # 0.4 x 374 = 149.6
+    assert cfg.for_steps(376).max_geometry_calls == 150  # 150.4, rounded
+    assert cfg.for_steps(380).max_geometry_calls == 152
     fixed = CascadeConfig(max_geometry_calls=10)
     assert fixed.for_steps(1000) is fixed and fixed.call_budget == 10
     guard = GeometryGuard(CascadeConfig(max_geometry_calls=3))

@@ -51,7 +51,7 @@ COOLDOWN_GATED_STEPS = 2
 """``verify_cooldown_steps`` decided for any other backend (and while undecided)."""
 DEFAULT_CALL_BUDGET = 150
 """The call budget of a config not yet decided for a step budget, and the least one
-decided (0.3 x ImageNav's 500 steps): an episode of fewer steps keeps 150 calls."""
+decided: an episode of fewer than 375 steps keeps 150 calls."""
 T = TypeVar("T")
 E = TypeVar("E")
 
@@ -72,13 +72,15 @@ class CascadeConfig:
     """Hard budget of geometry-backend calls per episode (verification + localization,
     arrival checks included). None: ``geometry_calls_per_step`` times the agent's step
     budget, and at least ``DEFAULT_CALL_BUDGET`` (150) (:meth:`CascadeConfig.for_steps`):
-    150 for ImageNav's 500 steps (and any shorter episode), 300 for Instance ImageNav's
-    1000; 150 while undecided."""
-    geometry_calls_per_step: float = 0.3
+    200 for ImageNav's 500 steps, 400 for Instance ImageNav's 1000, 150 for an episode
+    of fewer than 375 steps and while undecided."""
+    geometry_calls_per_step: float = 0.4
     """The budget per step of the episode when ``max_geometry_calls`` is None (above the
     150-call floor). A fixed 150 let a 1,000-step Instance ImageNav episode spend its
     calls by step 300 and drive the rest blind: development episodes came within 0.4 m
-    of the goal, its photo in full view, after the last call."""
+    of the goal, its photo in full view, after the last call. 0.4 instead of 0.3
+    (session 14): +4 / -0 of the 240 noisy development episodes (continuous and
+    discrete), no clean one reached the budget (docs/results.md)."""
     geometry_timeout_s: float | None = 10.0
     """A call that takes longer is treated as a fault and its result discarded
     (Python cannot pre-empt a running call; a robot should also bound it inside the backend)."""
