@@ -117,6 +117,26 @@ def test_adapter_reads_windows_estimates_arrival_checks_and_stop_checks():
     assert acc.arrival_checks == [(4, True)] and acc.unconfirmed_why is None
 
 
+def test_a_stop_after_the_heading_correction_keeps_the_checks_it_passed():
+    confirmed = [Event(EventKind.ARRIVAL_VIEW_MATCHED, "arrival view matches (NCC 0.97)"),
+                 Event(EventKind.ARRIVAL_CONFIRMED, "arrival confirmed"),
+                 Event(EventKind.HEADING_CORRECTED, "heading corrected to 10.0 deg")]  # fmt: skip
+    new_estimate = [Event(EventKind.ESTIMATE_NEW, "new estimate at (2.000, 0.000)")]
+    head = [
+        _rec(1, [E, V, L, A], verified=True, s_conf=0.9, localized=True, events=new_estimate,
+             est=(2.0, 0.0)),
+        _rec(2, [A, V, L, H, V], verified=True, s_conf=0.95, events=confirmed, est=(2.0, 0.0)),
+        _rec(3, [H]),
+    ]  # fmt: skip
+    stop = _rec(4, [H, NavState.STOP], action="STOP")
+    acc = _verification_events(fake_agent([*head, stop]))
+    assert acc.stop_checks == ["photometric", "registration"] and acc.unconfirmed_why is None
+    # Another estimate adopted after the check: its own checks are still to come.
+    moved = _rec(3, [H, V, L], verified=True, s_conf=0.99, localized=True, events=new_estimate)
+    acc = _verification_events(fake_agent([*head[:2], moved, stop]))
+    assert acc.stop_checks == [] and acc.unconfirmed_why == "aligned"
+
+
 def test_adapter_counts_photometric_rejections_and_says_why_a_stop_was_unconfirmed():
     fail = [
         Event(EventKind.ARRIVAL_REJECTED, "the view here matches the goal photo with NCC 0.20"),

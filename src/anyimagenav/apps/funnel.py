@@ -204,14 +204,19 @@ def _verification_events(agent: Any) -> _AgentAccount:
     short window at a step is the ``keyframes.short_m`` newest frames (every
     observation enters the memory), an arrival check is a verification after
     ``ALIGN_HEADING`` in the same step, and arrival checks (photometric ones call no
-    backend) and the checks passed at STOP are read from the kinds of the steps' typed
-    events (:class:`~anyimagenav.navigation.EventKind`), never from their wording.
+    backend) and the checks passed at STOP (those of the last arrival check of the
+    estimate it stopped on, also when it turned to the confirmed heading first) are
+    read from the kinds of the steps' typed events
+    (:class:`~anyimagenav.navigation.EventKind`), never from their wording.
     Repoint this function when the agent's structure changes.
     """
     from anyimagenav.agent.trace import NavState
 
     m = int(agent.config.keyframes.short_m)
     out = _AgentAccount(stop_reason=str(getattr(agent, "stop_reason", "")))
+    # The checks the pursued estimate passed: a confirmed arrival may turn to the
+    # confirming registration's heading first and stop a few steps later.
+    passed_checks: list[str] = []
     for i, rec in enumerate(agent.trace):
         if rec.verified is not None:
             states = list(rec.states)
@@ -237,19 +242,24 @@ def _verification_events(agent: Any) -> _AgentAccount:
                 )
             )
         step_kinds = {e.kind for e in rec.events}
+        if step_kinds & (_ADOPTED | {EventKind.ESTIMATE_DROPPED}):
+            passed_checks = []  # another estimate, or none: its checks are still to come
         if step_kinds & _ARRIVAL:
             passed = EventKind.ARRIVAL_CONFIRMED in step_kinds or (
                 EventKind.ARRIVAL_VIEW_MATCHED in step_kinds
                 and EventKind.ARRIVAL_REJECTED not in step_kinds
             )
             out.arrival_checks.append((i, passed))
+            passed_checks = []
+            if passed:
+                for e in rec.events:
+                    if e.kind is EventKind.ARRIVAL_VIEW_MATCHED:
+                        passed_checks.append("photometric")
+                    elif e.kind is EventKind.ARRIVAL_CONFIRMED:
+                        passed_checks.append("registration")
         if rec.action == "STOP" and not out.stopped:
             out.stopped = True
-            for e in rec.events:
-                if e.kind is EventKind.ARRIVAL_VIEW_MATCHED:
-                    out.stop_checks.append("photometric")
-                elif e.kind is EventKind.ARRIVAL_CONFIRMED:
-                    out.stop_checks.append("registration")
+            out.stop_checks = list(passed_checks)
             if not out.stop_checks:
                 ap, cascade = agent.config.approach, agent.config.cascade
                 if not ap.confirm_on_arrival:
