@@ -17,7 +17,7 @@ per task and difficulty, then the funnel per task and, last, one JSON object::
     python benchmarks/bench_generalization.py --split dev --mode continuous \
         --config weightfree --workers 2 --out gen-dev-cont
 
-``dev`` and ``dev2`` are development splits; the test split is for final reporting
+``dev``, ``dev2``, ``dev3`` and ``dev4`` are development splits; the test split is for final reporting
 only: never tune on it. ``--scenes N``
 runs the first N scenes of the split (a documented subset); ``--generate-only``
 checks that the split generates and prints its composition without running it.
@@ -45,7 +45,7 @@ RESAMPLES = 2000
 """Bootstrap resamples per statistic."""
 
 
-BENCH_NEEDS_ARGS = "--split {dev,dev2,test} and --mode {continuous,discrete}"
+BENCH_NEEDS_ARGS = "--split {dev,dev2,dev3,dev4,test} and --mode {continuous,discrete}"
 """What ``anyimagenav bench`` (all benchmarks) says instead of running this script."""
 
 

@@ -11,6 +11,8 @@ import pytest
 from anyimagenav.errors import ConfigError
 from anyimagenav.eval.suites import (
     DEV2_SCENE_SEEDS,
+    DEV3_SCENE_SEEDS,
+    DEV4_SCENE_SEEDS,
     DEV_SCENE_SEEDS,
     SPLITS,
     SUITE_VERSION,
@@ -23,9 +25,12 @@ pytest.importorskip("open3d")
 
 
 def test_splits_are_disjoint_and_large_enough():
-    assert set(SPLITS) == {"dev", "dev2", "test"}
+    assert set(SPLITS) == {"dev", "dev2", "dev3", "dev4", "test"}
     assert not set(DEV_SCENE_SEEDS) & set(TEST_SCENE_SEEDS)
-    assert not set(DEV2_SCENE_SEEDS) & (set(TEST_SCENE_SEEDS) | set(DEV_SCENE_SEEDS))
+    seen = set(TEST_SCENE_SEEDS) | set(DEV_SCENE_SEEDS)
+    for dev in (DEV2_SCENE_SEEDS, DEV3_SCENE_SEEDS, DEV4_SCENE_SEEDS):
+        assert len(dev) == 12 and not set(dev) & seen
+        seen |= set(dev)
     assert len(DEV_SCENE_SEEDS) + len(TEST_SCENE_SEEDS) >= 20
     # Not the scenes the agent was developed on before the suite (seeds 0-4).
     assert min(DEV_SCENE_SEEDS + TEST_SCENE_SEEDS) > 4

@@ -34,6 +34,8 @@ from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS, episode_record
 
 __all__ = [
     "DEV2_SCENE_SEEDS",
+    "DEV3_SCENE_SEEDS",
+    "DEV4_SCENE_SEEDS",
     "DEV_SCENE_SEEDS",
     "SPLITS",
     "SUITE_VERSION",
@@ -54,13 +56,21 @@ DEV2_SCENE_SEEDS: tuple[int, ...] = tuple(range(3000, 3012))
 """Scene seeds of a second development split (tune on these too; added in session 11
 when the first one's clean episodes had saturated: 59 of 60 succeed there, so it no
 longer shows what fails)."""
+DEV3_SCENE_SEEDS: tuple[int, ...] = tuple(range(4000, 4012))
+"""Scene seeds of a third development split (added in session 15: with the clean
+continuous agent ``dev`` and ``dev2`` both succeed on 60 of 60 episodes, so neither
+shows a clean failure left to study)."""
+DEV4_SCENE_SEEDS: tuple[int, ...] = tuple(range(5000, 5012))
+"""Scene seeds of a fourth development split (added with ``dev3``, for the same reason)."""
 SPLITS: dict[str, tuple[int, ...]] = {
     "dev": DEV_SCENE_SEEDS,
     "dev2": DEV2_SCENE_SEEDS,
+    "dev3": DEV3_SCENE_SEEDS,
+    "dev4": DEV4_SCENE_SEEDS,
     "test": TEST_SCENE_SEEDS,
 }
-"""Split name -> scene seeds. ``dev`` and ``dev2`` are for development, ``test`` for
-reporting only."""
+"""Split name -> scene seeds. ``dev``, ``dev2``, ``dev3`` and ``dev4`` are for development,
+``test`` for reporting only."""
 
 _DIFFICULTIES = ("easy", "medium", "hard")
 _DENSITIES: tuple[tuple[int, int], ...] = ((0, 1), (1, 3), (2, 4), (3, 5))
