@@ -17,10 +17,11 @@ per task and difficulty, then the funnel per task and, last, one JSON object::
     python benchmarks/bench_generalization.py --split dev --mode continuous \
         --config weightfree --workers 2 --out gen-dev-cont
 
-``dev``, ``dev2``, ``dev3`` and ``dev4`` are development splits; the test split is for final reporting
-only: never tune on it. ``--scenes N``
-runs the first N scenes of the split (a documented subset); ``--generate-only``
-checks that the split generates and prints its composition without running it.
+``dev``, ``dev2``, ``dev3`` and ``dev4`` are development splits; the test split is for
+final reporting only: never tune on it. ``--scenes N`` runs the first N scenes of the
+split (a documented subset); ``--generate-only`` checks that the split generates and
+prints its composition without running it; ``--camera 320x240@69`` runs the same
+episodes with another robot camera (ImageNav goal photos follow it).
 """
 
 from __future__ import annotations
@@ -102,6 +103,18 @@ def _funnel_table(funnel: dict[str, dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _camera(text: str) -> tuple[int, int, float]:
+    """``"320x240@69"`` -> (320, 240, 69.0)."""
+    try:
+        size, hfov = text.split("@")
+        width, height = size.lower().split("x")
+        return int(width), int(height), float(hfov)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--camera must look like 320x240@69 (width x height @ hfov_deg), got {text!r}"
+        ) from None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--split", choices=sorted(SPLITS), required=True)
@@ -118,9 +131,17 @@ def main() -> None:
     ap.add_argument(
         "--generate-only", action="store_true", help="generate the split, print it, run nothing"
     )
+    ap.add_argument(
+        "--camera",
+        type=_camera,
+        default=None,
+        metavar="WxH@HFOV",
+        help="the robot's RGB-D camera, e.g. 320x240@69 (default: the suite's 256x256@90; "
+        "ImageNav goal photos follow it, Instance ImageNav photos keep their cameras)",
+    )
     args = ap.parse_args()
     t0 = time.perf_counter()
-    eset = generalization_suite(args.split, scenes=args.scenes)
+    eset = generalization_suite(args.split, scenes=args.scenes, agent_camera=args.camera)
     comp = Counter((r["task"], r["difficulty"]) for r in eset.records)
     n_scenes = len({r["scene_id"] for r in eset.records})
     mix = ", ".join(f"{t} {d} {n}" for (t, d), n in sorted(comp.items()))
@@ -161,6 +182,7 @@ def main() -> None:
     out = {
         "split": args.split,
         "mode": args.mode,
+        "camera": list(args.camera) if args.camera else None,
         "config": args.config,
         "suite_version": SUITE_VERSION,
         "n_episodes": len(recs),

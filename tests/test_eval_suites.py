@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections import Counter
 
 import pytest
@@ -83,6 +84,29 @@ def test_bad_arguments():
         generalization_suite("train")
     with pytest.raises(ConfigError, match="scenes"):
         generalization_suite("dev", scenes=13)
+    for camera in ((320, 240), (320.0, 240, 69.0), (16, 240, 69.0), (320, 240, 170.0), "320x240"):
+        with pytest.raises(ConfigError, match="agent_camera"):
+            generalization_suite("dev", scenes=1, agent_camera=camera)  # type: ignore[arg-type]
+
+
+def test_another_robot_camera_keeps_the_episodes():
+    base = generalization_suite("dev", scenes=1)
+    other = generalization_suite("dev", scenes=1, agent_camera=(320, 240, 69.0))
+    assert other.settings["sensor"] == {
+        "width": 320, "height": 240, "hfov_deg": 69.0, "height_m": 0.88,
+    }  # fmt: skip
+    for a, b in zip(base.records, other.records, strict=True):
+        assert b["settings"]["sensor"] == {
+            "width": 320, "height": 240, "hfov_deg": 69.0, "height_m": 1.16,
+        }  # fmt: skip
+        ea, eb = dict(a["episode"]), dict(b["episode"])
+        ga, gb = ea.pop("goal_camera"), eb.pop("goal_camera")
+        assert ea == eb  # same starts and goal poses
+        if a["task"] == "imagenav":  # the goal photo is taken with the robot's camera
+            assert (gb["width"], gb["height"], gb["cx"], gb["cy"]) == (320, 240, 160.0, 120.0)
+            assert gb["fx"] == pytest.approx(160.0 / math.tan(math.radians(34.5)))
+        else:  # an Instance ImageNav photo keeps its own camera
+            assert gb == ga and ga["width"] == 640
 
 
 @pytest.mark.slow

@@ -31,6 +31,7 @@ import numpy as np
 from anyimagenav.errors import ConfigError
 from anyimagenav.eval.episode_set import EpisodeSet
 from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS, episode_record
+from anyimagenav.types import CameraIntrinsics
 
 __all__ = [
     "DEV2_SCENE_SEEDS",
@@ -141,7 +142,40 @@ def _settings(task: str, camera_height_m: float) -> dict[str, Any]:
     }
 
 
-def generalization_suite(split: str, *, scenes: int | None = None) -> EpisodeSet:
+def _agent_camera(camera: tuple[int, int, float] | None) -> dict[str, Any]:
+    """The robot camera override as sensor settings (empty: the suite's camera)."""
+    if camera is None:
+        return {}
+    try:
+        width, height, hfov = camera
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"agent_camera must be (width, height, hfov_deg), got {camera!r}"
+        ) from None
+    ok = (
+        isinstance(width, int)
+        and isinstance(height, int)
+        and not isinstance(width, bool)
+        and not isinstance(height, bool)
+        and width >= 32
+        and height >= 32
+        and isinstance(hfov, (int, float))
+        and 20.0 <= float(hfov) <= 150.0
+    )
+    if not ok:
+        raise ConfigError(
+            "agent_camera must be (width >= 32, height >= 32, hfov_deg in [20, 150]) "
+            f"as (int, int, float), got {camera!r}"
+        )
+    return {"width": width, "height": height, "hfov_deg": float(hfov)}
+
+
+def generalization_suite(
+    split: str,
+    *,
+    scenes: int | None = None,
+    agent_camera: tuple[int, int, float] | None = None,
+) -> EpisodeSet:
     """Generate the episodes of one split (deterministic; takes a few seconds per scene).
 
     Each record carries its own task settings under ``"settings"`` (task, sensor
@@ -151,13 +185,18 @@ def generalization_suite(split: str, *, scenes: int | None = None) -> EpisodeSet
     Args:
         split: ``"dev"``, ``"dev2"`` (development) or ``"test"`` (reporting only).
         scenes: Only the first ``scenes`` scenes of the split (a documented subset).
+        agent_camera: ``(width, height, hfov_deg)`` of the robot's RGB-D camera
+            instead of the suite's 256 x 256 at 90 deg (each scene keeps its camera
+            height). The episodes (starts, goal poses) are the same; ImageNav goal
+            photos are taken with the robot's camera, so they follow it, and Instance
+            ImageNav photos keep their own cameras.
 
     Returns:
         The episode set; its ``settings`` are the run-level defaults (the action
         space is the caller's to set).
 
     Raises:
-        ConfigError: Unknown split or bad ``scenes``.
+        ConfigError: Unknown split, bad ``scenes`` or ``agent_camera``.
         DegenerateInputError: A scene cannot host its episodes (the suite is broken).
     """
     from anyimagenav.sim import (
@@ -172,6 +211,7 @@ def generalization_suite(split: str, *, scenes: int | None = None) -> EpisodeSet
     if split not in SPLITS:
         raise ConfigError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
     seeds = SPLITS[split]
+    camera = _agent_camera(agent_camera)
     if scenes is not None:
         if not (isinstance(scenes, int) and 1 <= scenes <= len(seeds)):
             raise ConfigError(f"scenes must be in [1, {len(seeds)}], got {scenes!r}")
@@ -194,8 +234,17 @@ def generalization_suite(split: str, *, scenes: int | None = None) -> EpisodeSet
             )  # fmt: skip
             for ep in eps:
                 rec = episode_record(ep)
-                rec["settings"] = s
+                rec["settings"] = {**s, "sensor": {**s["sensor"], **camera}}
+                if camera and task == "imagenav":
+                    # ImageNav's goal photo is taken with the robot's own camera.
+                    k = CameraIntrinsics.from_hfov(
+                        camera["width"], camera["height"], camera["hfov_deg"]
+                    )
+                    rec["episode"]["goal_camera"] = {
+                        "width": k.width, "height": k.height,
+                        "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+                    }  # fmt: skip
                 rec["suite"] = {"split": split, "version": SUITE_VERSION, "scene_index": index}
                 records.append(rec)
-    settings = {**DEFAULT_SETTINGS, "sensor": {**_SENSOR, "height_m": 0.88}}
+    settings = {**DEFAULT_SETTINGS, "sensor": {**_SENSOR, "height_m": 0.88, **camera}}
     return EpisodeSet(records, settings, f"generalization-{split}-v{SUITE_VERSION}")

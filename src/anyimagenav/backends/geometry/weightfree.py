@@ -358,7 +358,8 @@ class WeightFreeGeometry:
     its ``extras`` hold diagnostics of the goal registration: ``goal_index``,
     ``inliers``, ``matches``, ``inliers_per_view``, ``matches_per_view``,
     ``photometric_ncc``, ``photometric_coverage``, ``hfov_deg``,
-    ``hfov_estimated``, ``reproj_error_px``, ``confidence``, ``failure`` (None
+    ``hfov_estimated``, ``reproj_error_px`` (the inliers' mean, goal pixels),
+    ``reproj_threshold_px`` (RANSAC's inlier threshold there), ``confidence``, ``failure`` (None
     or why the pose was rejected), ``rejected_world_from_cam`` (only when a pose
     was found and then rejected by ``min_inliers`` or the photometric check: the
     (4, 4) goal camera it gave, for diagnosis; the prediction's own goal pose is
@@ -743,6 +744,7 @@ class WeightFreeGeometry:
         t0 = time.perf_counter()
         # The threshold is in the pixels SIFT saw; a downscaled goal's are larger.
         reproj_px = cfg.ransac_reproj_px / gf.scale
+        diag["reproj_threshold_px"] = reproj_px
         solution, k_mat = self._solve(obj, img, goal.intrinsics, width, height, reproj_px, diag)
         timing["pnp"] = 1e3 * (time.perf_counter() - t0)
         if solution is None:
