@@ -21,7 +21,8 @@ per task and difficulty, then the funnel per task and, last, one JSON object::
 final reporting only: never tune on it. ``--scenes N`` runs the first N scenes of the
 split (a documented subset); ``--generate-only`` checks that the split generates and
 prints its composition without running it; ``--camera 320x240@69`` runs the same
-episodes with another robot camera (ImageNav goal photos follow it).
+episodes with another robot camera (ImageNav goal photos follow it; with
+``--suite-goal-camera`` they keep the suite's camera).
 """
 
 from __future__ import annotations
@@ -139,9 +140,20 @@ def main() -> None:
         help="the robot's RGB-D camera, e.g. 320x240@69 (default: the suite's 256x256@90; "
         "ImageNav goal photos follow it, Instance ImageNav photos keep their cameras)",
     )
+    ap.add_argument(
+        "--suite-goal-camera",
+        action="store_true",
+        help="with --camera: ImageNav goal photos keep the suite's 256x256@90 camera "
+        "(a goal photo from another camera than the robot's)",
+    )
     args = ap.parse_args()
     t0 = time.perf_counter()
-    eset = generalization_suite(args.split, scenes=args.scenes, agent_camera=args.camera)
+    eset = generalization_suite(
+        args.split,
+        scenes=args.scenes,
+        agent_camera=args.camera,
+        imagenav_goal_follows=not args.suite_goal_camera,
+    )
     comp = Counter((r["task"], r["difficulty"]) for r in eset.records)
     n_scenes = len({r["scene_id"] for r in eset.records})
     mix = ", ".join(f"{t} {d} {n}" for (t, d), n in sorted(comp.items()))
@@ -183,6 +195,7 @@ def main() -> None:
         "split": args.split,
         "mode": args.mode,
         "camera": list(args.camera) if args.camera else None,
+        "suite_goal_camera": args.suite_goal_camera,
         "config": args.config,
         "suite_version": SUITE_VERSION,
         "n_episodes": len(recs),

@@ -107,6 +107,11 @@ def test_another_robot_camera_keeps_the_episodes():
             assert gb["fx"] == pytest.approx(160.0 / math.tan(math.radians(34.5)))
         else:  # an Instance ImageNav photo keeps its own camera
             assert gb == ga and ga["width"] == 640
+    kept = generalization_suite(
+        "dev", scenes=1, agent_camera=(320, 240, 69.0), imagenav_goal_follows=False
+    )
+    assert [r["episode"] for r in kept.records] == [r["episode"] for r in base.records]
+    assert kept.records[0]["settings"]["sensor"]["width"] == 320
 
 
 @pytest.mark.slow

@@ -245,3 +245,34 @@ def test_structure_coverage_weighs_the_covered_pixels_by_what_they_show() -> Non
     # Nothing in view: none of either.
     away = np.diag([-1.0, 1.0, -1.0, 1.0])
     assert view_agreement(photo, PLANE, K, np.eye(4), photo, K, away).structure_coverage == 0.0
+
+
+# A robot camera narrower than the photo's: 53.13 deg across (tan 0.5) and 4:3, so from
+# the photo's viewpoint it sees |x| <= 0.5, |y| <= 0.375 of the 90 deg photo's image
+# plane: 32 x 24 of its 64 x 64 pixels.
+NARROW = CameraIntrinsics.from_hfov(64, 48, 2.0 * np.degrees(np.arctan(0.5)))
+
+
+def _narrow_view(photo: np.ndarray) -> np.ndarray:
+    """What the narrow camera sees of a wall 2 m ahead that the 90 deg photo shows."""
+    return np.ascontiguousarray(photo[20:44, 16:48].repeat(2, axis=0).repeat(2, axis=1))
+
+
+def test_structure_in_view_is_what_the_frames_camera_can_see() -> None:
+    flat = np.full((64, 64, 3), 90, np.uint8)
+    wall = np.full((48, 64), 2.0, np.float32)
+    a = view_agreement(_narrow_view(IMG), wall, NARROW, np.eye(4), flat, K, np.eye(4))
+    assert a.structure_in_view == pytest.approx(32 * 24 / 64**2)  # no structure: the area
+    # The textured photo: the frame holds all of what its camera can see of it, a fifth
+    # of the photo's structure.
+    b = view_agreement(_narrow_view(IMG), wall, NARROW, np.eye(4), IMG, K, np.eye(4))
+    assert b.coverage == pytest.approx(0.1875, abs=0.02)
+    assert b.structure_coverage < 0.25
+    assert b.structure_coverage_in_view > 0.95 and b.ncc > 0.9
+    assert 0.1 < b.structure_in_view < 0.3
+    # The same camera as the photo's sees all of it; turned away, none.
+    c = view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, np.eye(4))
+    assert c.structure_in_view == pytest.approx(1.0)
+    away = np.diag([-1.0, 1.0, -1.0, 1.0])
+    d = view_agreement(IMG, PLANE, K, np.eye(4), IMG, K, away)
+    assert d.structure_in_view == 0.0 and d.structure_coverage_in_view == 0.0

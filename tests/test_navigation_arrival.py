@@ -197,6 +197,46 @@ def test_a_view_covering_little_of_the_photos_structure_is_rejected() -> None:
     assert res.verdict is ArrivalVerdict.CONFIRMED
 
 
+def _seen_through(camera: CameraIntrinsics, photo: np.ndarray) -> np.ndarray:
+    """What ``camera`` sees of the wall that the 90 deg photo ``K`` shows (same pose)."""
+    v, u = np.mgrid[0 : camera.height, 0 : camera.width]
+    x = (u + 0.5 - camera.cx) / camera.fx
+    y = (v + 0.5 - camera.cy) / camera.fy
+    return np.ascontiguousarray(
+        photo[np.floor(K.fy * y + K.cy).astype(int), np.floor(K.fx * x + K.cx).astype(int)]
+    )
+
+
+def test_a_robot_camera_narrower_than_the_photos_is_judged_on_what_it_can_see() -> None:
+    # The robot's camera is 70 deg across and 4:3 (tan 0.7), the photo's 90 deg
+    # square: at the right place the robot sees the middle 45 x 34 of the photo's
+    # 64 x 64 pixels, where the photo is faint; its strong structure lies around. Judged
+    # on the whole photo the structure floor (0.25) rejected such a robot's right
+    # arrivals; judged on what its camera can see, the frame holds all of it.
+    narrow = CameraIntrinsics.from_hfov(64, 48, 2.0 * np.degrees(np.arctan(0.7)))
+    photo = IMG.copy()
+    mid = photo[14:50, 9:55].astype(np.float64)
+    photo[14:50, 9:55] = (128 + 0.3 * (mid - 128)).astype(np.uint8)
+    frame = _seen_through(narrow, photo)
+    arrival = ArrivalCheck(
+        ApproachConfig(), Verifier(), Localizer(0.1), GeometryGuard(CascadeConfig()),
+        photometric=True,
+    )  # fmt: skip
+    wall = np.ones((48, 64), np.float32)
+    notes: list = []
+    goal = GeometryView(rgb=photo, intrinsics=K)
+    cur = Observation(frame, wall, np.eye(4), narrow)
+    res = arrival.check(np.zeros(2), np.zeros(2), [cur], goal, 5, notes, EYE)
+    assert res.verdict is ArrivalVerdict.CONFIRMED
+    assert res.coverage == pytest.approx(0.37, abs=0.03)
+    assert res.structure_coverage is not None and res.structure_coverage < 0.2
+    assert res.ncc is not None and res.ncc > 0.9
+    # Another place seen through the same narrow camera still fails the NCC.
+    cur = Observation(np.ascontiguousarray(frame[::-1, ::-1]), wall, np.eye(4), narrow)
+    res = arrival.check(np.zeros(2), np.zeros(2), [cur], goal, 6, notes, EYE)
+    assert res.verdict is ArrivalVerdict.REJECTED and "NCC" in res.reason
+
+
 def test_a_view_of_other_colours_is_rejected() -> None:
     # Same grey image (the band-passed grey NCC is 1), but the lower half (a floor) is
     # brown in the photo and blue in the view.

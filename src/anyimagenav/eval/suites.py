@@ -175,6 +175,7 @@ def generalization_suite(
     *,
     scenes: int | None = None,
     agent_camera: tuple[int, int, float] | None = None,
+    imagenav_goal_follows: bool = True,
 ) -> EpisodeSet:
     """Generate the episodes of one split (deterministic; takes a few seconds per scene).
 
@@ -190,6 +191,9 @@ def generalization_suite(
             height). The episodes (starts, goal poses) are the same; ImageNav goal
             photos are taken with the robot's camera, so they follow it, and Instance
             ImageNav photos keep their own cameras.
+        imagenav_goal_follows: With ``agent_camera``, whether ImageNav goal photos are
+            taken with it (True) or keep the suite's camera (False: the photo comes
+            from another camera than the robot's).
 
     Returns:
         The episode set; its ``settings`` are the run-level defaults (the action
@@ -235,7 +239,7 @@ def generalization_suite(
             for ep in eps:
                 rec = episode_record(ep)
                 rec["settings"] = {**s, "sensor": {**s["sensor"], **camera}}
-                if camera and task == "imagenav":
+                if camera and task == "imagenav" and imagenav_goal_follows:
                     # ImageNav's goal photo is taken with the robot's own camera.
                     k = CameraIntrinsics.from_hfov(
                         camera["width"], camera["height"], camera["hfov_deg"]

@@ -64,6 +64,22 @@ class ViewAgreement:
     photo, all of it bare floor, while the photo's furniture falls outside, covers
     a third of its area and almost none of its structure, and its NCC says nothing
     about the furniture. Equals ``coverage`` for a flat photo."""
+    structure_in_view: float = 1.0
+    """Fraction of the photo's structure that lies inside the frame camera's field of
+    view turned to the hypothesis (directions only: where the frame's camera would
+    see from the photo's viewpoint): the most ``structure_coverage`` can reach. 1
+    when the frame's camera sees all the photo does; less when it is narrower, has
+    another aspect, or looks elsewhere (a 69 deg 4:3 robot camera sees about 0.4 of
+    a 90 deg square photo)."""
+
+    @property
+    def structure_coverage_in_view(self) -> float:
+        """``structure_coverage`` relative to ``structure_in_view`` (in [0, 1]; 0 when
+        the frame's camera sees none of the photo's structure): how much of what the
+        frame's camera could show of the photo it does show."""
+        if self.structure_in_view <= 1e-12:
+            return 0.0
+        return float(min(1.0, self.structure_coverage / self.structure_in_view))
 
 
 def _channels(rgb: NDArray[np.uint8], colour: bool) -> list[NDArray[np.float64]]:
@@ -271,6 +287,10 @@ class _Prepared:
     k_dst: CameraIntrinsics
     tw: int
     th: int
+    k_src: CameraIntrinsics
+    """The frame's intrinsics at its image size."""
+    rays: NDArray[np.float64]
+    """(th * tw, 3) the photo's pixel rays in its camera frame (comparison resolution)."""
 
 
 def _prepare(
@@ -333,6 +353,16 @@ def _prepare(
     photo_small = np.stack(
         [_area_resize(c, tw, th) for c in _channels(photo_rgb, colour=True)], axis=-1
     )
+    k_dst = k_photo.scaled(tw, th)
+    vv, uu = np.mgrid[0:th, 0:tw]
+    rays = np.stack(
+        [
+            (uu.ravel() + 0.5 - k_dst.cx) / k_dst.fx,
+            (vv.ravel() + 0.5 - k_dst.cy) / k_dst.fy,
+            np.ones(th * tw),
+        ],
+        axis=1,
+    )
     return _Prepared(
         src_pose=src_pose,
         cam=cam,
@@ -341,9 +371,11 @@ def _prepare(
         rgb=rgb,
         photo_rgb=photo_small,
         structure=_photo_structure(targets, highpass_sigma_px),
-        k_dst=k_photo.scaled(tw, th),
+        k_dst=k_dst,
         tw=tw,
         th=th,
+        k_src=k_src,
+        rays=rays,
     )
 
 
@@ -359,6 +391,7 @@ def _score(
     """Re-render the prepared frame into the photo camera at ``dst_pose`` and correlate."""
     tw, th, k_dst = prep.tw, prep.th, prep.k_dst
     dst_from_src = np.linalg.inv(dst_pose) @ prep.src_pose
+    in_view = _structure_in_view(prep, dst_from_src[:3, :3])
     p = prep.cam @ dst_from_src[:3, :3].T + dst_from_src[:3, 3]
     src = np.flatnonzero(p[:, 2] > 1e-3)
     p = p[src]
@@ -367,7 +400,7 @@ def _score(
     ui, vi = np.floor(u).astype(np.intp), np.floor(v).astype(np.intp)
     inside = (ui >= 0) & (ui < tw) & (vi >= 0) & (vi < th)
     if not inside.any():
-        return ViewAgreement(0.0, 0.0)
+        return ViewAgreement(0.0, 0.0, structure_in_view=in_view)
     lin = vi[inside] * tw + ui[inside]
     depth_dst, src = p[inside, 2], src[inside]
     # z-buffer: the nearest point per pixel wins.
@@ -383,7 +416,7 @@ def _score(
     structure = _structure_share(prep.structure, mask, coverage)
     sel = mask > 0
     if sel.sum() < 16:
-        return ViewAgreement(0.0, coverage, structure_coverage=structure)
+        return ViewAgreement(0.0, coverage, structure_coverage=structure, structure_in_view=in_view)
     wsum = _blur(mask, blur_sigma_px)
     # Grid cells the frame covers at least half of.
     cell = _cell_index((th, tw), cells)
@@ -424,8 +457,31 @@ def _score(
         rendered_rgb.reshape(th, tw, 3), prep.photo_rgb, sel, cell, covered, usable
     )
     return ViewAgreement(
-        ncc, coverage, worst, float(chroma.mean()) if chroma.size else 0.0, structure
+        ncc,
+        coverage,
+        worst,
+        float(chroma.mean()) if chroma.size else 0.0,
+        structure,
+        in_view,
     )
+
+
+def _structure_in_view(prep: _Prepared, dst_from_src_rot: NDArray[np.float64]) -> float:
+    """Share of the photo's structure on pixels whose ray, turned into the frame's
+    camera (rotation only), falls inside the frame's image."""
+    d = prep.rays @ dst_from_src_rot  # photo rays in the frame camera's axes
+    k = prep.k_src
+    z = d[:, 2]
+    ok = z > 1e-6
+    zs = np.where(ok, z, 1.0)
+    u = k.fx * d[:, 0] / zs + k.cx
+    v = k.fy * d[:, 1] / zs + k.cy
+    inside = ok & (u >= 0) & (u <= k.width) & (v >= 0) & (v <= k.height)
+    energy = prep.structure.ravel()
+    total = float(energy.sum())
+    if total <= 1e-12:
+        return float(inside.mean())
+    return float(energy[inside].sum() / total)
 
 
 def _structure_share(

@@ -101,14 +101,20 @@ class ApproachConfig:
     this fraction of the goal photo (a much wider goal camera, or depth out of range)."""
     photometric_min_structure: float = 0.25
     """When it judges, the re-rendered frame must also cover at least this share of the
-    goal photo's structure (:attr:`~anyimagenav.geometry.ViewAgreement.structure_coverage`:
-    the photo's band-passed energy on the covered pixels), or the arrival fails: the
-    robot stands where the estimate says the photo was taken, so at the right place its
-    view holds what the photo shows. Measured on the development splits (185 arrival
-    checks of the reference agent): at the goal at least 0.40 (wide Instance goal
-    cameras; 5th percentile 0.66 clean, 0.68 with the standard noise); the wrong
-    arrival that passed the NCC checks with a third of the photo's area covered, all
-    of it bare floor, covered 0.09 of its structure. 0 disables it."""
+    goal photo's structure that its camera can see from there
+    (:attr:`~anyimagenav.geometry.ViewAgreement.structure_coverage_in_view`: the
+    photo's band-passed energy on the covered pixels, over that inside the robot
+    camera's field of view turned to the estimate), or the arrival fails: the robot
+    stands where the estimate says the photo was taken, so at the right place its view
+    holds what the photo shows, as far as its camera reaches. Measured on the
+    development splits (185 arrival checks of the reference agent): at the goal at
+    least 0.40 of the whole photo's structure (wide Instance goal cameras; 5th
+    percentile 0.66 clean, 0.68 with the standard noise); the wrong arrival that passed
+    the NCC checks with a third of the photo's area covered, all of it bare floor,
+    covered 0.09 of it. Counting only what the robot's camera can see matters when it
+    is narrower than the photo's (session 15: a 69 deg 4:3 robot camera at the right
+    place covers 0.17 of a 90 deg square photo's structure, 0.4 of what it can see).
+    0 disables it."""
     max_confirmations: int = 3
     """Geometric arrival checks (backend calls) per episode; after that only the
     photometric check (no backend call) guards STOP."""

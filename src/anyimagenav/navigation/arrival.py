@@ -15,8 +15,10 @@ Two confirmations before STOP (both beyond the paper, see docs/components/agent.
   structured cell of a 4 x 4 grid must agree as well (``worst_cell_ncc``): a
   repeated wall texture matches overall, the photo's picture or doorway does not.
   And the frame must hold at least ``photometric_min_structure`` of the photo's
-  band-passed structure (``structure_coverage``): an NCC over bare floor says
-  nothing about the furniture the photo shows.
+  band-passed structure that its camera can see from there
+  (``structure_coverage_in_view``): an NCC over bare floor says nothing about the
+  furniture the photo shows, and a robot camera narrower than the photo's cannot
+  show all of it.
   It costs no backend call and runs on every arrival;
 * geometric (one backend call, ``max_confirmations`` per episode): the short
   window, whose newest frame now looks along the estimated goal heading, is
@@ -130,10 +132,11 @@ def photometric_match(
 
 def _photometric_failure(a: ViewAgreement, ap: ApproachConfig) -> str | None:
     """Why the re-rendered frame does not match the goal photo (None: it does)."""
-    if a.structure_coverage < ap.photometric_min_structure:
+    if a.structure_coverage_in_view < ap.photometric_min_structure:
         return (
-            f"covers {a.structure_coverage:.2f} of the goal photo's structure "
-            f"(< {ap.photometric_min_structure}; {a.coverage:.2f} of its area)"
+            f"covers {a.structure_coverage_in_view:.2f} of the goal photo's structure "
+            f"its camera can see from there (< {ap.photometric_min_structure}; "
+            f"{a.structure_coverage:.2f} of all of it, {a.coverage:.2f} of its area)"
         )
     if a.ncc < ap.photometric_min_ncc:
         return f"matches the goal photo with NCC {a.ncc:.2f} < {ap.photometric_min_ncc}"
