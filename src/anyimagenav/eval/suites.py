@@ -211,11 +211,20 @@ def generalization_suite(
         TaskSettings,
         generate_episodes,
     )
+    from anyimagenav.sim.episode_file import goal_camera_to_dict
 
     if split not in SPLITS:
         raise ConfigError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
     seeds = SPLITS[split]
     camera = _agent_camera(agent_camera)
+    # ImageNav's goal photo is taken with the robot's own camera.
+    imagenav_goal = (
+        goal_camera_to_dict(
+            CameraIntrinsics.from_hfov(camera["width"], camera["height"], camera["hfov_deg"])
+        )
+        if camera and imagenav_goal_follows
+        else None
+    )
     if scenes is not None:
         if not (isinstance(scenes, int) and 1 <= scenes <= len(seeds)):
             raise ConfigError(f"scenes must be in [1, {len(seeds)}], got {scenes!r}")
@@ -239,15 +248,8 @@ def generalization_suite(
             for ep in eps:
                 rec = episode_record(ep)
                 rec["settings"] = {**s, "sensor": {**s["sensor"], **camera}}
-                if camera and task == "imagenav" and imagenav_goal_follows:
-                    # ImageNav's goal photo is taken with the robot's own camera.
-                    k = CameraIntrinsics.from_hfov(
-                        camera["width"], camera["height"], camera["hfov_deg"]
-                    )
-                    rec["episode"]["goal_camera"] = {
-                        "width": k.width, "height": k.height,
-                        "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
-                    }  # fmt: skip
+                if imagenav_goal is not None and task == "imagenav":
+                    rec["episode"]["goal_camera"] = dict(imagenav_goal)
                 rec["suite"] = {"split": split, "version": SUITE_VERSION, "scene_index": index}
                 records.append(rec)
     settings = {**DEFAULT_SETTINGS, "sensor": {**_SENSOR, "height_m": 0.88, **camera}}

@@ -32,6 +32,7 @@ __all__ = [
     "EPISODE_SCHEMA",
     "episode_from_dict",
     "episode_to_dict",
+    "goal_camera_to_dict",
     "load_episodes",
     "save_episodes",
 ]
@@ -141,9 +142,13 @@ EPISODE_SCHEMA: dict[str, Any] = {
 """JSON Schema of the episode file (checked by :func:`load_episodes` without a dependency)."""
 
 
+def goal_camera_to_dict(k: CameraIntrinsics) -> dict[str, Any]:
+    """An episode's ``goal_camera`` object (the goal photo's intrinsics)."""
+    return {"width": k.width, "height": k.height, "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy}
+
+
 def episode_to_dict(ep: ImageNavEpisode) -> dict[str, Any]:
     """One episode as the file's JSON object (see :data:`EPISODE_SCHEMA`)."""
-    k = ep.goal_intrinsics
     out: dict[str, Any] = {
         "episode_id": ep.episode_id,
         "task": ep.task,
@@ -151,14 +156,7 @@ def episode_to_dict(ep: ImageNavEpisode) -> dict[str, Any]:
         "start_xyz": [float(v) for v in ep.start_xyz],
         "start_yaw_rad": float(ep.start_yaw_rad),
         "goal_world_from_cam": [[float(v) for v in row] for row in ep.goal_world_from_cam],
-        "goal_camera": {
-            "width": k.width,
-            "height": k.height,
-            "fx": k.fx,
-            "fy": k.fy,
-            "cx": k.cx,
-            "cy": k.cy,
-        },
+        "goal_camera": goal_camera_to_dict(ep.goal_intrinsics),
         "geodesic_distance_m": float(ep.geodesic_distance_m),
         "difficulty": ep.difficulty,
         "settings": {
