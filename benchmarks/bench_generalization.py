@@ -17,7 +17,7 @@ per task and difficulty, then the funnel per task and, last, one JSON object::
     python benchmarks/bench_generalization.py --split dev --mode continuous \
         --config weightfree --workers 2 --out gen-dev-cont
 
-``dev``, ``dev2``, ``dev3`` and ``dev4`` are development splits; the test split is for
+``dev`` and ``dev2`` to ``dev6`` are development splits; the test split is for
 final reporting only: never tune on it. ``--scenes N`` runs the first N scenes of the
 split (a documented subset); ``--generate-only`` checks that the split generates and
 prints its composition without running it; ``--camera 320x240@69`` runs the same
@@ -47,7 +47,7 @@ RESAMPLES = 2000
 """Bootstrap resamples per statistic."""
 
 
-BENCH_NEEDS_ARGS = "--split {dev,dev2,dev3,dev4,test} and --mode {continuous,discrete}"
+BENCH_NEEDS_ARGS = "--split {dev,dev2,...,dev6,test} and --mode {continuous,discrete}"
 """What ``anyimagenav bench`` (all benchmarks) says instead of running this script."""
 
 
@@ -146,6 +146,12 @@ def main() -> None:
         help="with --camera: ImageNav goal photos keep the suite's 256x256@90 camera "
         "(a goal photo from another camera than the robot's)",
     )
+    ap.add_argument(
+        "--goal-appearance",
+        action="store_true",
+        help="goal photos through another camera's colour pipeline: exposure, white "
+        "balance, tone curve and JPEG drawn per episode (the episodes are the same)",
+    )
     args = ap.parse_args()
     t0 = time.perf_counter()
     eset = generalization_suite(
@@ -153,6 +159,7 @@ def main() -> None:
         scenes=args.scenes,
         agent_camera=args.camera,
         imagenav_goal_follows=not args.suite_goal_camera,
+        goal_appearance=args.goal_appearance,
     )
     comp = Counter((r["task"], r["difficulty"]) for r in eset.records)
     n_scenes = len({r["scene_id"] for r in eset.records})
@@ -196,6 +203,7 @@ def main() -> None:
         "mode": args.mode,
         "camera": list(args.camera) if args.camera else None,
         "suite_goal_camera": args.suite_goal_camera,
+        "goal_appearance": args.goal_appearance,
         "config": args.config,
         "suite_version": SUITE_VERSION,
         "n_episodes": len(recs),

@@ -10,15 +10,19 @@ from collections import Counter
 import pytest
 
 from anyimagenav.errors import ConfigError
+from anyimagenav.eval.sim_episodes import episode_from_record
 from anyimagenav.eval.suites import (
     DEV2_SCENE_SEEDS,
     DEV3_SCENE_SEEDS,
     DEV4_SCENE_SEEDS,
+    DEV5_SCENE_SEEDS,
+    DEV6_SCENE_SEEDS,
     DEV_SCENE_SEEDS,
     SPLITS,
     SUITE_VERSION,
     TEST_SCENE_SEEDS,
     generalization_suite,
+    goal_appearance_of,
     scene_variant,
 )
 
@@ -26,10 +30,16 @@ pytest.importorskip("open3d")
 
 
 def test_splits_are_disjoint_and_large_enough():
-    assert set(SPLITS) == {"dev", "dev2", "dev3", "dev4", "test"}
+    assert set(SPLITS) == {"dev", "dev2", "dev3", "dev4", "dev5", "dev6", "test"}
     assert not set(DEV_SCENE_SEEDS) & set(TEST_SCENE_SEEDS)
     seen = set(TEST_SCENE_SEEDS) | set(DEV_SCENE_SEEDS)
-    for dev in (DEV2_SCENE_SEEDS, DEV3_SCENE_SEEDS, DEV4_SCENE_SEEDS):
+    for dev in (
+        DEV2_SCENE_SEEDS,
+        DEV3_SCENE_SEEDS,
+        DEV4_SCENE_SEEDS,
+        DEV5_SCENE_SEEDS,
+        DEV6_SCENE_SEEDS,
+    ):
         assert len(dev) == 12 and not set(dev) & seen
         seen |= set(dev)
     assert len(DEV_SCENE_SEEDS) + len(TEST_SCENE_SEEDS) >= 20
@@ -112,6 +122,26 @@ def test_another_robot_camera_keeps_the_episodes():
     )
     assert [r["episode"] for r in kept.records] == [r["episode"] for r in base.records]
     assert kept.records[0]["settings"]["sensor"]["width"] == 320
+
+
+def test_goal_appearance_changes_only_the_goal_cameras_colours():
+    base = generalization_suite("dev", scenes=2)
+    looks = generalization_suite("dev", scenes=2, goal_appearance=True)
+    again = generalization_suite("dev", scenes=2, goal_appearance=True)
+    assert [r["episode"] for r in looks.records] == [r["episode"] for r in again.records]
+    seen = set()
+    for a, b in zip(base.records, looks.records, strict=True):
+        ea, eb = dict(a["episode"]), dict(b["episode"])
+        sa, sb = dict(ea.pop("settings")), dict(eb.pop("settings"))
+        gc = sb.pop("goal_camera")
+        assert ea == eb and sa == sb and "goal_camera" not in sa  # only the photo's colours
+        assert set(gc) == {"exposure_ev", "white_balance_rgb", "gamma", "jpeg_quality"}
+        assert -1.0 <= gc["exposure_ev"] <= 1.0 and gc["white_balance_rgb"][1] == 1.0
+        assert 0.8 <= gc["gamma"] <= 1.25 and 50 <= gc["jpeg_quality"] <= 95
+        assert gc == goal_appearance_of(int(a["scene_id"].split("-")[1]), a["episode_id"])
+        seen.add(gc["jpeg_quality"])
+        assert episode_from_record(b).settings.goal_camera.jpeg_quality == gc["jpeg_quality"]
+    assert len(seen) > 3  # drawn per episode, not per suite
 
 
 @pytest.mark.slow

@@ -37,10 +37,12 @@ from anyimagenav.sim import (
     TaskSettings,
     apply_depth_noise,
     apply_exposure_white_balance,
+    apply_tone_gamma,
     camera_world_from_cam,
     episode_from_dict,
     episode_to_dict,
     generate_episodes,
+    jpeg_round_trip,
     make_episode,
     motion_blur,
     noise_config_from,
@@ -587,9 +589,48 @@ def test_goal_camera_exposure_and_white_balance_reach_the_goal_photo(room):
     np.testing.assert_array_equal(sim.goal_image().rgb, expected)
 
 
+def test_tone_gamma_is_exact_and_jpeg_loses_more_at_low_quality():
+    img = np.array([[[0, 64, 255], [128, 16, 200]]], dtype=np.uint8)
+    assert apply_tone_gamma(img, 1.0) is img
+    # 255 * (64 / 255) ** 0.5 = 127.75; 255 * (16 / 255) ** 0.5 = 63.87; 200 -> 225.83
+    np.testing.assert_array_equal(
+        apply_tone_gamma(img, 2.0), np.array([[[0, 128, 255], [181, 64, 226]]], dtype=np.uint8)
+    )
+    np.testing.assert_array_equal(
+        apply_tone_gamma(apply_tone_gamma(img, 0.5), 1.0), [[[0, 16, 255], [64, 1, 157]]]
+    )
+    y, x = np.mgrid[0:64, 0:64]
+    photo = np.stack([x * 4, y * 4, (x + y) * 2], axis=-1).astype(np.uint8)  # smooth ramps
+    out = jpeg_round_trip(photo, 95)
+    assert out.shape == photo.shape and out.dtype == np.uint8
+    err = {
+        q: float(np.abs(jpeg_round_trip(photo, q).astype(float) - photo).mean()) for q in (10, 95)
+    }
+    assert 0.0 < err[95] < 1.0 < 4.0 < err[10]  # measured 0.60 and 6.19 grey levels
+
+
+def test_goal_camera_tone_and_jpeg_reach_the_goal_photo(room):
+    plain = MeshSimulator(room, SimConfig(sensor=SMALL), nthreads=1)
+    plain.reset(_episode())
+    base = plain.goal_image().rgb
+    gc = GoalCameraConfig(exposure_ev=1.0, gamma=2.0, jpeg_quality=40)
+    sim = MeshSimulator(room, SimConfig(sensor=SMALL), nthreads=1)
+    sim.reset(_episode(settings=TaskSettings(goal_camera=gc)))
+    expected = jpeg_round_trip(
+        apply_tone_gamma(apply_exposure_white_balance(base, 1.0, (1.0, 1.0, 1.0)), 2.0), 40
+    )
+    np.testing.assert_array_equal(sim.goal_image().rgb, expected)
+    assert not np.array_equal(expected, base)
+
+
 def test_goal_camera_settings_validate_and_round_trip_through_the_episode_file():
     gc = GoalCameraConfig(
-        hfov_deg=60.0, height_m=1.3, exposure_ev=-0.5, white_balance_rgb=[1.1, 1, 0.9]
+        hfov_deg=60.0,
+        height_m=1.3,
+        exposure_ev=-0.5,
+        white_balance_rgb=[1.1, 1, 0.9],
+        gamma=1.2,
+        jpeg_quality=70,
     )
     assert gc.white_balance_rgb == (1.1, 1.0, 0.9) and not gc.is_default
     ep = _episode(settings=TaskSettings(goal_camera=gc))
@@ -597,7 +638,12 @@ def test_goal_camera_settings_validate_and_round_trip_through_the_episode_file()
     assert d["settings"]["goal_camera"]["hfov_deg"] == 60.0
     assert episode_from_dict(d).settings.goal_camera == gc
     assert "goal_camera" not in episode_to_dict(_episode())["settings"]
-    for bad in [{"hfov_deg": 200}, {"white_balance_rgb": [1, 1]}, {"zoom": 2}]:
+    for field, value in [("gamma", 0.1), ("gamma", True), ("jpeg_quality", 0),
+                         ("jpeg_quality", 101), ("jpeg_quality", 50.5), ("jpeg_quality", True)]:  # fmt: skip
+        with pytest.raises(ConfigError, match=f"GoalCameraConfig.{field}"):
+            GoalCameraConfig(**{field: value})  # type: ignore[arg-type]
+    bads = [{"hfov_deg": 200}, {"white_balance_rgb": [1, 1]}, {"zoom": 2}, {"jpeg_quality": 0}]
+    for bad in bads:
         d2 = episode_to_dict(ep)
         d2["settings"]["goal_camera"] = bad
         with pytest.raises(ConfigError, match="goal_camera"):

@@ -13,7 +13,9 @@ Every scene varies in appearance and camera, drawn from its seed alone
 (0.5-2.0 m and 0.8-2.5 m per tile), the furniture density (0-1, 1-3, 2-4 or
 3-5 pieces per room, cycling with the scene's index) and the agent camera's height (0.6-1.5 m; ImageNav goal photos
 come from that camera). Instance ImageNav goal photos (640 x 480) have their own
-camera: hfov 60-120 deg and height 0.8-1.5 m per episode.
+camera: hfov 60-120 deg and height 0.8-1.5 m per episode. With
+``goal_appearance=True`` every goal photo also comes through another camera's colour
+pipeline (:func:`goal_appearance_of`: exposure, white balance, tone curve, JPEG).
 
 The development split (scene seeds :data:`DEV_SCENE_SEEDS`) is the one to look
 at while improving the agent; the test split (:data:`TEST_SCENE_SEEDS`) is only
@@ -23,6 +25,7 @@ ever evaluated, for reporting. Changing anything here changes the suite: bump
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,12 +40,15 @@ __all__ = [
     "DEV2_SCENE_SEEDS",
     "DEV3_SCENE_SEEDS",
     "DEV4_SCENE_SEEDS",
+    "DEV5_SCENE_SEEDS",
+    "DEV6_SCENE_SEEDS",
     "DEV_SCENE_SEEDS",
     "SPLITS",
     "SUITE_VERSION",
     "TEST_SCENE_SEEDS",
     "SceneVariant",
     "generalization_suite",
+    "goal_appearance_of",
     "scene_variant",
 ]
 
@@ -63,14 +69,22 @@ continuous agent ``dev`` and ``dev2`` both succeed on 60 of 60 episodes, so neit
 shows a clean failure left to study)."""
 DEV4_SCENE_SEEDS: tuple[int, ...] = tuple(range(5000, 5012))
 """Scene seeds of a fourth development split (added with ``dev3``, for the same reason)."""
+DEV5_SCENE_SEEDS: tuple[int, ...] = tuple(range(6000, 6012))
+"""Scene seeds of a fifth development split (added in session 16: over ``dev`` to ``dev4``
+238 of 240 clean continuous episodes succeed, too few failures to design a precision
+change on)."""
+DEV6_SCENE_SEEDS: tuple[int, ...] = tuple(range(7000, 7012))
+"""Scene seeds of a sixth development split (added with ``dev5``, for the same reason)."""
 SPLITS: dict[str, tuple[int, ...]] = {
     "dev": DEV_SCENE_SEEDS,
     "dev2": DEV2_SCENE_SEEDS,
     "dev3": DEV3_SCENE_SEEDS,
     "dev4": DEV4_SCENE_SEEDS,
+    "dev5": DEV5_SCENE_SEEDS,
+    "dev6": DEV6_SCENE_SEEDS,
     "test": TEST_SCENE_SEEDS,
 }
-"""Split name -> scene seeds. ``dev``, ``dev2``, ``dev3`` and ``dev4`` are for development,
+"""Split name -> scene seeds. ``dev`` and ``dev2`` to ``dev6`` are for development,
 ``test`` for reporting only."""
 
 _DIFFICULTIES = ("easy", "medium", "hard")
@@ -133,6 +147,36 @@ def scene_variant(seed: int, index: int) -> SceneVariant:
     )
 
 
+GOAL_EXPOSURE_EV = (-1.0, 1.0)
+"""Range of the goal photo's exposure change with ``goal_appearance`` (stops, uniform)."""
+GOAL_WHITE_BALANCE_LOG_STD = 0.1
+"""Standard deviation of the red and blue log-gains of the goal photo (green is 1)."""
+GOAL_GAMMA = (0.8, 1.25)
+"""Range of the goal photo's tone exponent (log-uniform)."""
+GOAL_JPEG_QUALITY = (50, 95)
+"""Range of the goal photo's JPEG quality (uniform integers, both included)."""
+
+
+def goal_appearance_of(scene_seed: int, episode_id: str) -> dict[str, Any]:
+    """The goal camera's photometric settings of one episode with ``goal_appearance``.
+
+    Drawn from the scene seed and the episode id (deterministic), as keys of the
+    episode file's ``goal_camera`` object: ``exposure_ev``, ``white_balance_rgb``,
+    ``gamma``, ``jpeg_quality`` (ranges: :data:`GOAL_EXPOSURE_EV`,
+    :data:`GOAL_WHITE_BALANCE_LOG_STD`, :data:`GOAL_GAMMA`, :data:`GOAL_JPEG_QUALITY`).
+    """
+    tag = int.from_bytes(hashlib.blake2b(episode_id.encode(), digest_size=8).digest(), "little")
+    rng = np.random.default_rng([int(scene_seed), tag, 17])
+    red, blue = np.exp(rng.normal(0.0, GOAL_WHITE_BALANCE_LOG_STD, size=2))
+    lo, hi = GOAL_GAMMA
+    return {
+        "exposure_ev": round(float(rng.uniform(*GOAL_EXPOSURE_EV)), 3),
+        "white_balance_rgb": [round(float(red), 3), 1.0, round(float(blue), 3)],
+        "gamma": round(float(np.exp(rng.uniform(np.log(lo), np.log(hi)))), 3),
+        "jpeg_quality": int(rng.integers(GOAL_JPEG_QUALITY[0], GOAL_JPEG_QUALITY[1] + 1)),
+    }
+
+
 def _settings(task: str, camera_height_m: float) -> dict[str, Any]:
     return {
         "task": task,
@@ -176,6 +220,7 @@ def generalization_suite(
     scenes: int | None = None,
     agent_camera: tuple[int, int, float] | None = None,
     imagenav_goal_follows: bool = True,
+    goal_appearance: bool = False,
 ) -> EpisodeSet:
     """Generate the episodes of one split (deterministic; takes a few seconds per scene).
 
@@ -194,6 +239,9 @@ def generalization_suite(
         imagenav_goal_follows: With ``agent_camera``, whether ImageNav goal photos are
             taken with it (True) or keep the suite's camera (False: the photo comes
             from another camera than the robot's).
+        goal_appearance: Render every goal photo (both tasks) as another camera would
+            deliver it: exposure, white balance, tone curve and JPEG compression drawn
+            per episode (:func:`goal_appearance_of`); the episodes are otherwise the same.
 
     Returns:
         The episode set; its ``settings`` are the run-level defaults (the action
@@ -250,6 +298,10 @@ def generalization_suite(
                 rec["settings"] = {**s, "sensor": {**s["sensor"], **camera}}
                 if imagenav_goal is not None and task == "imagenav":
                     rec["episode"]["goal_camera"] = dict(imagenav_goal)
+                if goal_appearance:
+                    gc = rec["episode"]["settings"].get("goal_camera") or {}
+                    look = goal_appearance_of(seed, str(rec["episode_id"]))
+                    rec["episode"]["settings"]["goal_camera"] = {**gc, **look}
                 rec["suite"] = {"split": split, "version": SUITE_VERSION, "scene_index": index}
                 records.append(rec)
     settings = {**DEFAULT_SETTINGS, "sensor": {**_SENSOR, "height_m": 0.88, **camera}}

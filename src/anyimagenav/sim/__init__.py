@@ -86,6 +86,8 @@ from anyimagenav.sim.sensor_noise import (
     RgbNoise,
     apply_depth_noise,
     apply_exposure_white_balance,
+    apply_tone_gamma,
+    jpeg_round_trip,
     motion_blur,
 )
 from anyimagenav.sim.threads import blas_threads, limited_blas_threads, set_blas_threads
@@ -128,6 +130,7 @@ __all__ = [
     "TaskSettings",
     "apply_depth_noise",
     "apply_exposure_white_balance",
+    "apply_tone_gamma",
     "blas_threads",
     "camera_world_from_cam",
     "check_action",
@@ -139,6 +142,7 @@ __all__ = [
     "generate_episodes",
     "goal_photo_intrinsics",
     "habitat_imagenav_goal_yaw",
+    "jpeg_round_trip",
     "limited_blas_threads",
     "load_episodes",
     "load_goal_photo",

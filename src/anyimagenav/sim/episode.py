@@ -62,8 +62,9 @@ class GoalCameraConfig:
     ``hfov_deg`` and ``height_m`` shape ImageNav episodes at generation
     (:func:`~anyimagenav.sim.generate_episodes`: the goal pose and intrinsics are stored
     in the episode); Instance ImageNav goals draw their own hfov and height per episode
-    and ignore them. ``exposure_ev`` and ``white_balance_rgb`` are applied by the
-    simulator when it renders the goal photo of either task.
+    and ignore them. ``exposure_ev``, ``white_balance_rgb``, ``gamma`` and
+    ``jpeg_quality`` (a phone's photo, sent as a JPEG) are applied by the simulator, in
+    that order, when it renders the goal photo of either task.
     """
 
     hfov_deg: float | None = None
@@ -74,6 +75,12 @@ class GoalCameraConfig:
     """Exposure of the goal photo relative to the rendering, in stops (+1 = twice as bright)."""
     white_balance_rgb: tuple[float, float, float] = (1.0, 1.0, 1.0)
     """Per-channel gains of the goal photo (red, green, blue)."""
+    gamma: float = 1.0
+    """Tone curve of the goal camera, applied after the exposure and white balance:
+    ``out = 255 (in / 255) ** (1 / gamma)`` (1: the renderer's own)."""
+    jpeg_quality: int | None = None
+    """The goal photo as a JPEG file of this quality (1-100) would decode, applied
+    last; None: no compression."""
 
     def __post_init__(self) -> None:
         if self.hfov_deg is not None and not (
@@ -104,6 +111,17 @@ class GoalCameraConfig:
                 f"GoalCameraConfig.white_balance_rgb must be 3 gains in (0, 10], got {wb!r}"
             )
         object.__setattr__(self, "white_balance_rgb", gains)
+        if not (
+            isinstance(self.gamma, (int, float))
+            and not isinstance(self.gamma, bool)
+            and 0.2 <= self.gamma <= 5.0
+        ):
+            raise ConfigError(f"GoalCameraConfig.gamma must be in [0.2, 5], got {self.gamma!r}")
+        q = self.jpeg_quality
+        if q is not None and not (isinstance(q, int) and not isinstance(q, bool) and 1 <= q <= 100):
+            raise ConfigError(
+                f"GoalCameraConfig.jpeg_quality must be an integer in [1, 100] or None, got {q!r}"
+            )
 
     @property
     def is_default(self) -> bool:

@@ -125,6 +125,8 @@ EPISODE_SCHEMA: dict[str, Any] = {
                                         "minItems": 3,
                                         "maxItems": 3,
                                     },
+                                    "gamma": {"type": "number"},
+                                    "jpeg_quality": {"type": ["integer", "null"]},
                                 },
                             },
                         },
@@ -172,6 +174,8 @@ def episode_to_dict(ep: ImageNavEpisode) -> dict[str, Any]:
             "height_m": gc.height_m,
             "exposure_ev": gc.exposure_ev,
             "white_balance_rgb": list(gc.white_balance_rgb),
+            "gamma": gc.gamma,
+            "jpeg_quality": gc.jpeg_quality,
         }
     if ep.goal_image_path is not None:
         out["goal_image_path"] = ep.goal_image_path
@@ -354,7 +358,7 @@ def goal_camera_from_dict(d: Any, where: str = "goal_camera") -> GoalCameraConfi
         return GoalCameraConfig()
     if not isinstance(d, dict):
         raise ConfigError(f"{where}: expected a JSON object, got {d!r}")
-    valid = {"hfov_deg", "height_m", "exposure_ev", "white_balance_rgb"}
+    valid = {"hfov_deg", "height_m", "exposure_ev", "white_balance_rgb", "gamma", "jpeg_quality"}
     unknown = sorted(set(d) - valid)
     if unknown:
         raise ConfigError(

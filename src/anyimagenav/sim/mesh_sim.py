@@ -63,7 +63,13 @@ from anyimagenav.sim.noise import (
 )
 from anyimagenav.sim.raycast import RaycastRenderer
 from anyimagenav.sim.scene import Scene, SceneRef
-from anyimagenav.sim.sensor_noise import RgbNoise, apply_depth_noise, apply_exposure_white_balance
+from anyimagenav.sim.sensor_noise import (
+    RgbNoise,
+    apply_depth_noise,
+    apply_exposure_white_balance,
+    apply_tone_gamma,
+    jpeg_round_trip,
+)
 from anyimagenav.types import CameraIntrinsics, Observation
 
 __all__ = ["MeshSimulator", "move_body"]
@@ -465,8 +471,12 @@ class MeshSimulator:
                 pose, intr, mipmap=sc.mipmap, supersample=sc.supersample
             )
             gc = self._goal_camera
-            # The goal camera's own exposure and white balance (task settings).
+            # The goal camera's own exposure, white balance, tone curve and JPEG
+            # compression (task settings).
             rgb = apply_exposure_white_balance(rgb, gc.exposure_ev, gc.white_balance_rgb)
+            rgb = apply_tone_gamma(rgb, gc.gamma)
+            if gc.jpeg_quality is not None:
+                rgb = jpeg_round_trip(rgb, gc.jpeg_quality)
             self._goal = GoalImage(rgb, intr, pose)
         return self._goal
 

@@ -14,6 +14,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from anyimagenav.errors import DegenerateInputError
 from anyimagenav.sim.noise import DepthNoiseConfig, RgbNoiseConfig
 from anyimagenav.types import CameraIntrinsics
 
@@ -21,7 +22,9 @@ __all__ = [
     "RgbNoise",
     "apply_depth_noise",
     "apply_exposure_white_balance",
+    "apply_tone_gamma",
     "depth_edges",
+    "jpeg_round_trip",
     "motion_blur",
 ]
 
@@ -139,6 +142,44 @@ def apply_exposure_white_balance(
         return rgb
     out = np.asarray(rgb, dtype=np.float64) * g[None, None, :]
     res: NDArray[np.uint8] = np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    return res
+
+
+def apply_tone_gamma(rgb: NDArray[np.uint8], gamma: float) -> NDArray[np.uint8]:
+    """Apply another camera's tone curve: ``out = 255 (in / 255) ** (1 / gamma)``.
+
+    Args:
+        rgb: (H, W, 3) uint8.
+        gamma: Tone exponent; > 1 lifts the mid-tones, < 1 darkens them, 1 leaves the
+            image unchanged.
+
+    Returns:
+        (H, W, 3) uint8 (the input itself when ``gamma`` is 1).
+    """
+    if float(gamma) == 1.0:
+        return rgb
+    lut = np.rint(255.0 * (np.arange(256) / 255.0) ** (1.0 / float(gamma)))
+    res: NDArray[np.uint8] = lut.astype(np.uint8)[np.asarray(rgb, dtype=np.uint8)]
+    return res
+
+
+def jpeg_round_trip(rgb: NDArray[np.uint8], quality: int) -> NDArray[np.uint8]:
+    """Encode an image as JPEG at ``quality`` (1-100) and decode it again (OpenCV).
+
+    Args:
+        rgb: (H, W, 3) uint8.
+        quality: JPEG quality, 1 (smallest file) to 100.
+
+    Returns:
+        (H, W, 3) uint8 with the compression's blocking and colour subsampling.
+    """
+    import cv2
+
+    bgr = np.ascontiguousarray(np.asarray(rgb, dtype=np.uint8)[..., ::-1])
+    ok, buf = cv2.imencode(".jpg", bgr, [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
+    if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
+        raise DegenerateInputError("jpeg_round_trip: OpenCV could not encode the image")
+    res: NDArray[np.uint8] = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
     return res
 
 
