@@ -179,7 +179,10 @@ def jpeg_round_trip(rgb: NDArray[np.uint8], quality: int) -> NDArray[np.uint8]:
     ok, buf = cv2.imencode(".jpg", bgr, [int(cv2.IMWRITE_JPEG_QUALITY), int(quality)])
     if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
         raise DegenerateInputError("jpeg_round_trip: OpenCV could not encode the image")
-    res: NDArray[np.uint8] = np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1])
+    dec = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    if dec is None:  # pragma: no cover - OpenCV decodes what it encoded
+        raise DegenerateInputError("jpeg_round_trip: OpenCV could not decode the image")
+    res: NDArray[np.uint8] = np.ascontiguousarray(dec[..., ::-1])
     return res
 
 
