@@ -152,6 +152,12 @@ def main() -> None:
         help="goal photos through another camera's colour pipeline: exposure, white "
         "balance, tone curve and JPEG drawn per episode (the episodes are the same)",
     )
+    ap.add_argument(
+        "--person-photos",
+        action="store_true",
+        help="ImageNav goal photos taken by a person where the goal is: a 640x480 phone "
+        "camera (hfov 60-75 deg) at eye height 1.4-1.7 m, a little pitched and rolled",
+    )
     args = ap.parse_args()
     t0 = time.perf_counter()
     eset = generalization_suite(
@@ -160,6 +166,7 @@ def main() -> None:
         agent_camera=args.camera,
         imagenav_goal_follows=not args.suite_goal_camera,
         goal_appearance=args.goal_appearance,
+        person_photos=args.person_photos,
     )
     comp = Counter((r["task"], r["difficulty"]) for r in eset.records)
     n_scenes = len({r["scene_id"] for r in eset.records})
@@ -204,6 +211,7 @@ def main() -> None:
         "camera": list(args.camera) if args.camera else None,
         "suite_goal_camera": args.suite_goal_camera,
         "goal_appearance": args.goal_appearance,
+        "person_photos": args.person_photos,
         "config": args.config,
         "suite_version": SUITE_VERSION,
         "n_episodes": len(recs),

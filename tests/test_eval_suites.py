@@ -7,6 +7,7 @@ import json
 import math
 from collections import Counter
 
+import numpy as np
 import pytest
 
 from anyimagenav.errors import ConfigError
@@ -142,6 +143,35 @@ def test_goal_appearance_changes_only_the_goal_cameras_colours():
         seen.add(gc["jpeg_quality"])
         assert episode_from_record(b).settings.goal_camera.jpeg_quality == gc["jpeg_quality"]
     assert len(seen) > 3  # drawn per episode, not per suite
+
+
+def test_person_photos_keep_the_goal_place_and_heading():
+    base = generalization_suite("dev", scenes=2)
+    person = generalization_suite("dev", scenes=2, person_photos=True)
+    hfovs = set()
+    for a, b in zip(base.records, person.records, strict=True):
+        ea, eb = episode_from_record(a), episode_from_record(b)
+        if a["task"] != "imagenav":  # Instance photos keep their own cameras
+            assert a["episode"] == b["episode"]
+            continue
+        ga, gb = ea.goal_world_from_cam, eb.goal_world_from_cam
+        np.testing.assert_allclose(gb[:2, 3], ga[:2, 3], atol=1e-12)  # same place
+        assert eb.goal_yaw_rad == pytest.approx(ea.goal_yaw_rad, abs=1e-9)  # same heading
+        np.testing.assert_allclose(gb[:3, :3].T @ gb[:3, :3], np.eye(3), atol=1e-12)
+        floor = ga[2, 3] - a["settings"]["sensor"]["height_m"]
+        assert 1.4 <= gb[2, 3] - floor <= 1.7
+        assert -12.0 <= math.degrees(eb.goal_pitch_rad) <= 3.0
+        # roll: the image x axis leaves the horizontal by at most 3 deg
+        assert abs(math.degrees(math.asin(gb[2, 0]))) <= 3.0 + 1e-9
+        k = eb.goal_intrinsics
+        assert (k.width, k.height) == (640, 480)
+        hfov = math.degrees(2 * math.atan(320.0 / k.fx))
+        assert 60.0 <= hfov <= 75.0
+        hfovs.add(round(hfov, 3))
+        assert {x: y for x, y in a["episode"].items() if x not in ("goal_world_from_cam", "goal_camera")} == {
+            x: y for x, y in b["episode"].items() if x not in ("goal_world_from_cam", "goal_camera")
+        }  # fmt: skip
+    assert len(hfovs) == 6  # drawn per episode
 
 
 @pytest.mark.slow

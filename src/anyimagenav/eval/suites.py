@@ -15,7 +15,9 @@ Every scene varies in appearance and camera, drawn from its seed alone
 come from that camera). Instance ImageNav goal photos (640 x 480) have their own
 camera: hfov 60-120 deg and height 0.8-1.5 m per episode. With
 ``goal_appearance=True`` every goal photo also comes through another camera's colour
-pipeline (:func:`goal_appearance_of`: exposure, white balance, tone curve, JPEG).
+pipeline (:func:`goal_appearance_of`: exposure, white balance, tone curve, JPEG),
+and with ``person_photos=True`` ImageNav goal photos are a person's, taken with a
+phone at eye height where the goal is (:func:`person_photo_of`).
 
 The development split (scene seeds :data:`DEV_SCENE_SEEDS`) is the one to look
 at while improving the agent; the test split (:data:`TEST_SCENE_SEEDS`) is only
@@ -26,10 +28,12 @@ ever evaluated, for reporting. Changing anything here changes the suite: bump
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from anyimagenav.errors import ConfigError
 from anyimagenav.eval.episode_set import EpisodeSet
@@ -49,6 +53,7 @@ __all__ = [
     "SceneVariant",
     "generalization_suite",
     "goal_appearance_of",
+    "person_photo_of",
     "scene_variant",
 ]
 
@@ -177,6 +182,61 @@ def goal_appearance_of(scene_seed: int, episode_id: str) -> dict[str, Any]:
     }
 
 
+PERSON_EYE_HEIGHT_M = (1.4, 1.7)
+"""Range of a person's photo's camera height above the floor (uniform)."""
+PERSON_PITCH_DEG = (-12.0, 3.0)
+"""Range of its pitch (degrees, positive up; uniform): held a little downward."""
+PERSON_ROLL_DEG = 3.0
+"""Largest roll about the optical axis (degrees; uniform in +-)."""
+PERSON_HFOV_DEG = (60.0, 75.0)
+"""Range of the phone camera's horizontal field of view (uniform)."""
+PERSON_PHOTO_SIZE = (640, 480)
+"""(width, height) of a person's photo."""
+
+
+def person_photo_of(
+    scene_seed: int,
+    episode_id: str,
+    goal_world_from_cam: NDArray[np.float64],
+    camera_height_m: float,
+) -> tuple[NDArray[np.float64], CameraIntrinsics]:
+    """The goal camera of an ImageNav episode as a person would have taken the photo.
+
+    Same place (x, y) and heading as the episode's goal camera; the camera at eye
+    height (:data:`PERSON_EYE_HEIGHT_M` above the floor under it), pitched
+    (:data:`PERSON_PITCH_DEG`) and rolled (:data:`PERSON_ROLL_DEG`), with a phone's
+    4:3 field of view (:data:`PERSON_HFOV_DEG`, :data:`PERSON_PHOTO_SIZE`). Drawn
+    from the scene seed and the episode id (deterministic).
+
+    Args:
+        scene_seed: The scene's seed.
+        episode_id: The episode's id.
+        goal_world_from_cam: (4, 4) the episode's goal camera (an upright camera at the
+            robot's height).
+        camera_height_m: The robot camera's height above the floor, where the episode's
+            goal camera stands.
+
+    Returns:
+        ``(world_from_cam (4, 4), intrinsics)`` of the person's photo.
+    """
+    from anyimagenav.sim.base import camera_world_from_cam
+
+    tag = int.from_bytes(hashlib.blake2b(episode_id.encode(), digest_size=8).digest(), "little")
+    rng = np.random.default_rng([int(scene_seed), tag, 29])
+    height = float(rng.uniform(*PERSON_EYE_HEIGHT_M))
+    pitch = math.radians(float(rng.uniform(*PERSON_PITCH_DEG)))
+    roll = math.radians(float(rng.uniform(-PERSON_ROLL_DEG, PERSON_ROLL_DEG)))
+    hfov = float(rng.uniform(*PERSON_HFOV_DEG))
+    g = np.asarray(goal_world_from_cam, dtype=np.float64)
+    fwd = g[:3, 2]
+    yaw = math.atan2(fwd[1], fwd[0])
+    floor_z = float(g[2, 3]) - float(camera_height_m)
+    pose = camera_world_from_cam([g[0, 3], g[1, 3], floor_z + height], yaw, pitch)
+    c, s = math.cos(roll), math.sin(roll)
+    pose[:3, :3] = pose[:3, :3] @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return pose, CameraIntrinsics.from_hfov(*PERSON_PHOTO_SIZE, hfov)
+
+
 def _settings(task: str, camera_height_m: float) -> dict[str, Any]:
     return {
         "task": task,
@@ -221,6 +281,7 @@ def generalization_suite(
     agent_camera: tuple[int, int, float] | None = None,
     imagenav_goal_follows: bool = True,
     goal_appearance: bool = False,
+    person_photos: bool = False,
 ) -> EpisodeSet:
     """Generate the episodes of one split (deterministic; takes a few seconds per scene).
 
@@ -242,6 +303,11 @@ def generalization_suite(
         goal_appearance: Render every goal photo (both tasks) as another camera would
             deliver it: exposure, white balance, tone curve and JPEG compression drawn
             per episode (:func:`goal_appearance_of`); the episodes are otherwise the same.
+        person_photos: ImageNav goal photos taken by a person standing where the goal
+            is, facing the same way: a phone camera at eye height, a little pitched and
+            rolled (:func:`person_photo_of`), instead of the robot's camera. The goal's
+            place and heading (what success is measured to) are unchanged; Instance
+            ImageNav photos keep theirs. Overrides ``agent_camera``'s ImageNav photo.
 
     Returns:
         The episode set; its ``settings`` are the run-level defaults (the action
@@ -298,6 +364,15 @@ def generalization_suite(
                 rec["settings"] = {**s, "sensor": {**s["sensor"], **camera}}
                 if imagenav_goal is not None and task == "imagenav":
                     rec["episode"]["goal_camera"] = dict(imagenav_goal)
+                if person_photos and task == "imagenav":
+                    pose, intr = person_photo_of(
+                        seed,
+                        str(rec["episode_id"]),
+                        np.asarray(rec["episode"]["goal_world_from_cam"], dtype=np.float64),
+                        var.camera_height_m,
+                    )
+                    rec["episode"]["goal_world_from_cam"] = pose.tolist()
+                    rec["episode"]["goal_camera"] = goal_camera_to_dict(intr)
                 if goal_appearance:
                     gc = rec["episode"]["settings"].get("goal_camera") or {}
                     look = goal_appearance_of(seed, str(rec["episode_id"]))
