@@ -5,7 +5,8 @@ The one definition of the suite that ``benchmarks/bench_generalization.py`` runs
 split, five episodes per scene (three ImageNav: easy, medium, hard; two Instance
 ImageNav, their difficulties rotating from scene to scene), so each split holds
 60 episodes (36 ImageNav, 12 per difficulty; 24 Instance ImageNav, 8 per
-difficulty) and the suite 120 over 24 scenes.
+difficulty), and the seven splits (six for development, one for testing) 420
+over 84 scenes.
 
 Every scene varies in appearance and camera, drawn from its seed alone
 (:func:`scene_variant`): its own texture palette
@@ -290,7 +291,8 @@ def generalization_suite(
     default episode runner applies on top of the run's ``task`` settings.
 
     Args:
-        split: ``"dev"``, ``"dev2"`` (development) or ``"test"`` (reporting only).
+        split: ``"dev"``, ``"dev2"`` ... ``"dev6"`` (development) or ``"test"``
+            (reporting only).
         scenes: Only the first ``scenes`` scenes of the split (a documented subset).
         agent_camera: ``(width, height, hfov_deg)`` of the robot's RGB-D camera
             instead of the suite's 256 x 256 at 90 deg (each scene keeps its camera
