@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from anyimagenav._validate import as_pose
 from anyimagenav.errors import ConfigError, ShapeError
 from anyimagenav.geometry.transforms import rot_z
+from anyimagenav.geometry.visibility import FreeSpaceSource, unobserved_rays
 from anyimagenav.types import CameraIntrinsics
 
 __all__ = ["LocalAgreement", "ViewAgreement", "best_view_agreement", "view_agreement"]
@@ -134,6 +135,7 @@ def view_agreement(
     highpass_sigma_px: float | None = 4.0,
     cells: int = 4,
     cell_min_energy: float = 0.5,
+    free_space: bool = True,
 ) -> ViewAgreement:
     """Re-render an RGB-D frame from a hypothesised photo camera and correlate with the photo.
 
@@ -161,6 +163,11 @@ def view_agreement(
         cells: Grid size of :attr:`ViewAgreement.worst_cell_ncc` (cells per side, >= 1).
         cell_min_energy: Structure a cell needs to count there, as a fraction of the
             most structured covered cell's band-passed energy (in [0, 1]).
+        free_space: Leave out (as uncovered) the photo pixels whose ray crosses space
+            the frame never saw before the surface the re-rendering put there
+            (:func:`~anyimagenav.geometry.visibility.unobserved_rays`): from a higher or
+            displaced photo camera, a table top the frame saw edge-on would otherwise
+            show the floor behind it. False: every re-rendered pixel counts.
 
     Returns:
         The agreement; ``ncc`` 0 and ``coverage`` 0 when no frame pixel lands in the photo.
@@ -187,6 +194,7 @@ def view_agreement(
         highpass_sigma_px=highpass_sigma_px,
         cells=cells,
         cell_min_energy=cell_min_energy,
+        free_space=free_space,
     ).agreement
 
 
@@ -291,6 +299,8 @@ class _Prepared:
     """The frame's intrinsics at its image size."""
     rays: NDArray[np.float64]
     """(th * tw, 3) the photo's pixel rays in its camera frame (comparison resolution)."""
+    free_space: FreeSpaceSource | None = None
+    """The frame's depth for the free-space test; None: no test."""
 
 
 def _prepare(
@@ -306,6 +316,7 @@ def _prepare(
     depth_range_m: tuple[float, float],
     colour: bool,
     highpass_sigma_px: float | None,
+    free_space: bool = True,
 ) -> _Prepared:
     """Validate the inputs and do the pose-independent work once."""
     if width < 8:
@@ -376,6 +387,7 @@ def _prepare(
         th=th,
         k_src=k_src,
         rays=rays,
+        free_space=(FreeSpaceSource(np.where(ok, z, 0.0), k_src, src_pose) if free_space else None),
     )
 
 
@@ -409,6 +421,13 @@ def _score(
     first = np.ones(lin.size, bool)
     first[1:] = lin[1:] != lin[:-1]
     lin, winners = lin[first], src[first]
+    if prep.free_space is not None:
+        hidden = unobserved_rays(
+            prep.rays[lin], depth_dst[order][first], dst_pose, [prep.free_space]
+        )
+        lin, winners = lin[~hidden], winners[~hidden]
+        if lin.size == 0:
+            return ViewAgreement(0.0, 0.0, structure_in_view=in_view)
     mask: NDArray[np.float64] = np.zeros(tw * th)
     mask[lin] = 1.0
     mask = mask.reshape(th, tw)
@@ -541,6 +560,7 @@ def best_view_agreement(
     highpass_sigma_px: float | None = 4.0,
     cells: int = 4,
     cell_min_energy: float = 0.5,
+    free_space: bool = True,
 ) -> LocalAgreement:
     """:func:`view_agreement` at the hypothesis and, unless it already reaches
     ``good_ncc``, at its 26 neighbours: offsets of ``-search_m, 0, +search_m``
@@ -565,7 +585,7 @@ def best_view_agreement(
             (a check of several scores: ``lambda a: a.ncc >= 0.65 and
             a.worst_cell_ncc >= 0.2``); with ``good_ncc``, both must hold.
         width, blur_sigma_px, depth_range_m, colour, highpass_sigma_px, cells,
-            cell_min_energy: As :func:`view_agreement`.
+            cell_min_energy, free_space: As :func:`view_agreement`.
 
     Returns:
         The best agreement, its hypothesis and the number evaluated.
@@ -591,6 +611,7 @@ def best_view_agreement(
         depth_range_m=depth_range_m,
         colour=colour,
         highpass_sigma_px=highpass_sigma_px,
+        free_space=free_space,
     )
     right = base[:3, 0].copy()
     fwd = base[:3, 2].copy()

@@ -16,6 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.errors import ConfigError
+from anyimagenav.geometry.transforms import invert_se3
+from anyimagenav.geometry.visibility import FreeSpaceSource, VisibilityConfig, unobserved_rays
 from anyimagenav.types import CameraIntrinsics
 
 __all__ = [
@@ -414,6 +416,9 @@ class WarpSource:
     """(M,) grey values in [0, 1] of the keyframe's valid pixels."""
     points_world: NDArray[np.float64]
     """(M, 3) their 3-D points in the world frame."""
+    free_space: FreeSpaceSource | None = None
+    """The keyframe's depth, intrinsics and pose for the free-space test
+    (:func:`~anyimagenav.geometry.visibility.unobserved_rays`); None: not tested."""
 
 
 def _splat(
@@ -432,8 +437,17 @@ def _splat(
 def _zbuffer(
     lin: NDArray[np.intp], z: NDArray[np.float64], val: NDArray[np.float32], size: int
 ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    img, mask, _ = _zbuffer_depth(lin, z, val, size)
+    return img, mask
+
+
+def _zbuffer_depth(
+    lin: NDArray[np.intp], z: NDArray[np.float64], val: NDArray[np.float32], size: int
+) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float64]]:
+    """:func:`_zbuffer` that also returns the depth of the surface each pixel shows."""
     img = np.zeros(size, np.float32)
     mask = np.zeros(size, bool)
+    depth = np.zeros(size, np.float64)
     if lin.size:
         # One sort by (pixel, depth): z / (z_max + 1) < 1 never crosses a pixel boundary.
         order = np.argsort(lin + z / (float(z.max()) + 1.0), kind="stable")
@@ -443,7 +457,31 @@ def _zbuffer(
         pick = order[first]  # the nearest surface point of each covered pixel
         img[lin[pick]] = val[pick]
         mask[lin[pick]] = True
-    return img, mask
+        depth[lin[pick]] = z[pick]
+    return img, mask, depth
+
+
+def _drop_unobserved(
+    mask: NDArray[np.bool_],
+    depth: NDArray[np.float64],
+    cam_from_world: NDArray[np.float64],
+    target: CameraIntrinsics,
+    sources: list[FreeSpaceSource],
+    visibility: VisibilityConfig,
+) -> NDArray[np.bool_]:
+    """``mask`` without the pixels whose ray crosses space no source saw (free-space test)."""
+    covered = np.flatnonzero(mask)
+    if covered.size == 0 or not sources:
+        return mask
+    u = covered % target.width + 0.5
+    v = covered // target.width + 0.5
+    rays = np.stack(
+        [(u - target.cx) / target.fx, (v - target.cy) / target.fy, np.ones(covered.size)], axis=1
+    )
+    hidden = unobserved_rays(rays, depth[covered], invert_se3(cam_from_world), sources, visibility)
+    out: NDArray[np.bool_] = mask.copy()
+    out[covered[hidden]] = False
+    return out
 
 
 def _ncc(
@@ -501,6 +539,7 @@ def photometric_scores(
     blur_sigma: float = 1.0,
     highpass_sigma: float | None = None,
     per_view: bool = True,
+    visibility: VisibilityConfig | None = None,
 ) -> tuple[float, float, dict[int, float]]:
     """Warp keyframes into the goal view and correlate with the goal image.
 
@@ -515,6 +554,9 @@ def photometric_scores(
             sigma (pixels) before correlating; None keeps the low frequencies.
         per_view: Also score each keyframe alone (False: the composite only,
             and ``per_keyframe_ncc`` is empty).
+        visibility: When given, goal pixels whose ray crosses space the keyframes
+            never saw (a surface they could not see may stand there; sources with
+            ``free_space``) are left out, as uncovered; None: every warped pixel counts.
 
     Returns:
         ``(ncc, coverage, per_keyframe_ncc)``: the z-buffered composite's
@@ -525,18 +567,29 @@ def photometric_scores(
     shape = (target.height, target.width)
     per: dict[int, float] = {}
     parts = []
+
+    def visible(
+        mask: NDArray[np.bool_], depth: NDArray[np.float64], srcs: list[WarpSource]
+    ) -> NDArray[np.bool_]:
+        if visibility is None:
+            return mask
+        free = [s.free_space for s in srcs if s.free_space is not None]
+        return _drop_unobserved(mask, depth, cam_from_world, target, free, visibility)
+
     for idx, src in sources.items():
         lin, z, val = _splat(src, cam_from_world, target)
         parts.append((lin, z, val))
         if per_view:
-            img, mask = _zbuffer(lin, z, val, size)
+            img, mask, depth = _zbuffer_depth(lin, z, val, size)
+            mask = visible(mask, depth, [src])
             per[idx] = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma, highpass_sigma)[0]
     if not parts:
         return 0.0, 0.0, per
     lin = np.concatenate([p[0] for p in parts])
     z = np.concatenate([p[1] for p in parts])
     val = np.concatenate([p[2] for p in parts])
-    img, mask = _zbuffer(lin, z, val, size)
+    img, mask, depth = _zbuffer_depth(lin, z, val, size)
+    mask = visible(mask, depth, list(sources.values()))
     ncc, coverage = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma, highpass_sigma)
     return ncc, coverage, per
 
@@ -552,6 +605,7 @@ def refine_photometric(
     step_rad: float = math.radians(1.5),
     levels: int = 3,
     highpass_sigma: float | None = None,
+    visibility: VisibilityConfig | None = None,
 ) -> tuple[NDArray[np.float64], float, float]:
     """Move a goal pose to where the warped keyframes agree best with the goal image.
 
@@ -571,6 +625,7 @@ def refine_photometric(
         step_rad: First rotation step, radians.
         levels: Step sizes tried (each half the previous).
         highpass_sigma: As in :func:`photometric_scores`.
+        visibility: As in :func:`photometric_scores`.
 
     Returns:
         ``(cam_from_world, ncc, coverage)`` of the best pose found.
@@ -578,7 +633,14 @@ def refine_photometric(
 
     def score(pose: NDArray[np.float64]) -> tuple[float, float]:
         ncc, coverage, _ = photometric_scores(
-            cv2, sources, pose, goal_grey, target, highpass_sigma=highpass_sigma, per_view=False
+            cv2,
+            sources,
+            pose,
+            goal_grey,
+            target,
+            highpass_sigma=highpass_sigma,
+            per_view=False,
+            visibility=visibility,
         )
         return ncc, coverage
 

@@ -84,6 +84,7 @@ from anyimagenav.backends.geometry._pnp import (
 from anyimagenav.errors import BackendError, ConfigError, ShapeError
 from anyimagenav.geometry.image_noise import estimate_noise_grey
 from anyimagenav.geometry.transforms import invert_se3
+from anyimagenav.geometry.visibility import FreeSpaceSource, VisibilityConfig
 from anyimagenav.types import CameraIntrinsics
 
 __all__ = ["WeightFreeGeometry", "WeightFreeGeometryConfig"]
@@ -186,6 +187,11 @@ class WeightFreeGeometryConfig:
     without it, 1 with it. None correlates the lightly smoothed grey images."""
     photometric_keyframes: int = 4
     """The check warps at most this many keyframes, those with most inliers."""
+    photometric_free_space: bool = True
+    """Leave out of the check the goal pixels whose ray crosses space the warped
+    keyframes never saw (:func:`~anyimagenav.geometry.visibility.unobserved_rays`): a
+    goal photo taken from higher up sees table tops the robot saw edge-on, and the
+    warp would fill them with the floor behind, disagreeing at the right pose."""
     max_hypotheses: int = 3
     """Poses tried: RANSAC is re-run on the previous hypotheses' outliers and the
     candidate with the best photometric agreement wins (repeated objects and tiled
@@ -660,7 +666,8 @@ class WeightFreeGeometry:
         rows, cols = np.nonzero(np.isfinite(depth) & (depth > lo) & (depth < hi))
         z = depth[rows, cols]
         cam = np.stack([(cols + 0.5 - k.cx) / k.fx * z, (rows + 0.5 - k.cy) / k.fy * z, z], axis=1)
-        return WarpSource(grey[rows, cols], transform_points_blas_free(pose, cam))
+        free = FreeSpaceSource(np.where(depth > lo, depth, 0.0), k, pose)
+        return WarpSource(grey[rows, cols], transform_points_blas_free(pose, cam), free)
 
     def _register(self, views: list[GeometryView], q: int, keyframes: list[int]) -> _QueryResult:
         cfg = self.config
@@ -770,6 +777,7 @@ class WeightFreeGeometry:
                 / 255.0
             )
             target = k_goal.scaled(tw, th)
+            visibility = VisibilityConfig() if cfg.photometric_free_space else None
             # Repeated objects and tiled wall textures give competing consistent poses;
             # the photometric agreement arbitrates between them.
             candidates = [solution, *self._alternatives(obj, img, k_mat, solution, reproj_px)]
@@ -793,6 +801,7 @@ class WeightFreeGeometry:
                     goal_grey,
                     target,
                     highpass_sigma=cfg.photometric_highpass_px,
+                    visibility=visibility,
                 )
                 scored.append((ncc, coverage, per, cand, chosen))
             best_i = max(range(len(scored)), key=lambda i: scored[i][0])
@@ -811,6 +820,7 @@ class WeightFreeGeometry:
                     goal_grey,
                     target,
                     highpass_sigma=cfg.photometric_highpass_px,
+                    visibility=visibility,
                 )
                 diag["photometric_ncc_before_refinement"] = ncc
                 # The per-keyframe NCCs (the feature scores) stay those of the PnP pose,
