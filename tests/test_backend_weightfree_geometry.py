@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -895,6 +896,40 @@ def test_photometric_refinement_moves_an_imprecise_pose_toward_the_truth(
     )
     assert ncc_still >= at_truth[0]  # it only climbs
     assert pose_error(np.linalg.inv(still), case.world_from_cam[-1])[0] < 0.06
+
+
+def test_photometric_check_leaves_out_what_the_keyframes_never_saw(room: SyntheticRoom) -> None:
+    """The same keyframes scored at the truth with and without the free-space test: it
+    only removes goal pixels (coverage falls or stays), and where the goal camera sees
+    what the keyframes saw it keeps the score of the truth."""
+    import cv2
+
+    from anyimagenav.geometry.visibility import VisibilityConfig
+
+    case = make_geometry_case(4, n_keyframes=4, image_size=SIZE, room=room)
+    backend = WeightFreeGeometry()
+    sources = {k: backend._warp_source(case.views[k]) for k in range(4)}
+    assert all(src.free_space is not None for src in sources.values())
+    goal_grey, target = _goal_grey_64(case.views[-1])
+    truth = np.linalg.inv(case.world_from_cam[-1])
+    plain = _pnp.photometric_scores(cv2, sources, truth, goal_grey, target, highpass_sigma=4.0)
+    free = _pnp.photometric_scores(
+        cv2, sources, truth, goal_grey, target, highpass_sigma=4.0, visibility=VisibilityConfig()
+    )
+    assert free[1] <= plain[1] and free[0] > 0.95
+    # A keyframe whose depth says a wall stood 0.3 m before it saw nothing beyond, so
+    # the goal pixels whose rays it images are not trusted (those it does not image
+    # stay: measured 242 of 2,127 warped pixels at 64 px).
+    fs = sources[0].free_space
+    assert fs is not None
+    blind = dataclasses.replace(
+        sources[0], free_space=dataclasses.replace(fs, depth_m=np.full_like(fs.depth_m, 0.3))
+    )
+    seen = _pnp.photometric_scores(cv2, {0: sources[0]}, truth, goal_grey, target)[1]
+    hidden = _pnp.photometric_scores(
+        cv2, {0: blind}, truth, goal_grey, target, visibility=VisibilityConfig()
+    )[1]
+    assert hidden < 0.25 * seen
 
 
 @given(st.lists(st.floats(-0.3, 0.3, allow_nan=False), min_size=6, max_size=6))
