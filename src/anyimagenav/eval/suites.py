@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from anyimagenav.errors import ConfigError
 from anyimagenav.eval.episode_set import EpisodeSet
 from anyimagenav.eval.sim_episodes import DEFAULT_SETTINGS, episode_record
+from anyimagenav.geometry.transforms import rot_z, yaw_of
 from anyimagenav.types import CameraIntrinsics
 
 __all__ = [
@@ -153,6 +154,12 @@ def scene_variant(seed: int, index: int) -> SceneVariant:
     )
 
 
+def _episode_rng(scene_seed: int, episode_id: str, stream: int) -> np.random.Generator:
+    """A generator of one episode's variation, from the scene seed and the episode id."""
+    tag = int.from_bytes(hashlib.blake2b(episode_id.encode(), digest_size=8).digest(), "little")
+    return np.random.default_rng([int(scene_seed), tag, stream])
+
+
 GOAL_EXPOSURE_EV = (-1.0, 1.0)
 """Range of the goal photo's exposure change with ``goal_appearance`` (stops, uniform)."""
 GOAL_WHITE_BALANCE_LOG_STD = 0.1
@@ -171,8 +178,7 @@ def goal_appearance_of(scene_seed: int, episode_id: str) -> dict[str, Any]:
     ``gamma``, ``jpeg_quality`` (ranges: :data:`GOAL_EXPOSURE_EV`,
     :data:`GOAL_WHITE_BALANCE_LOG_STD`, :data:`GOAL_GAMMA`, :data:`GOAL_JPEG_QUALITY`).
     """
-    tag = int.from_bytes(hashlib.blake2b(episode_id.encode(), digest_size=8).digest(), "little")
-    rng = np.random.default_rng([int(scene_seed), tag, 17])
+    rng = _episode_rng(scene_seed, episode_id, 17)
     red, blue = np.exp(rng.normal(0.0, GOAL_WHITE_BALANCE_LOG_STD, size=2))
     lo, hi = GOAL_GAMMA
     return {
@@ -222,19 +228,15 @@ def person_photo_of(
     """
     from anyimagenav.sim.base import camera_world_from_cam
 
-    tag = int.from_bytes(hashlib.blake2b(episode_id.encode(), digest_size=8).digest(), "little")
-    rng = np.random.default_rng([int(scene_seed), tag, 29])
+    rng = _episode_rng(scene_seed, episode_id, 29)
     height = float(rng.uniform(*PERSON_EYE_HEIGHT_M))
     pitch = math.radians(float(rng.uniform(*PERSON_PITCH_DEG)))
     roll = math.radians(float(rng.uniform(-PERSON_ROLL_DEG, PERSON_ROLL_DEG)))
     hfov = float(rng.uniform(*PERSON_HFOV_DEG))
     g = np.asarray(goal_world_from_cam, dtype=np.float64)
-    fwd = g[:3, 2]
-    yaw = math.atan2(fwd[1], fwd[0])
     floor_z = float(g[2, 3]) - float(camera_height_m)
-    pose = camera_world_from_cam([g[0, 3], g[1, 3], floor_z + height], yaw, pitch)
-    c, s = math.cos(roll), math.sin(roll)
-    pose[:3, :3] = pose[:3, :3] @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    pose = camera_world_from_cam([g[0, 3], g[1, 3], floor_z + height], yaw_of(g), pitch)
+    pose[:3, :3] = pose[:3, :3] @ rot_z(roll)  # about the optical axis (camera +z)
     return pose, CameraIntrinsics.from_hfov(*PERSON_PHOTO_SIZE, hfov)
 
 

@@ -25,6 +25,7 @@ __all__ = [
     "rot_y",
     "rot_z",
     "transform_points",
+    "transform_points_blas_free",
     "wrap_angle",
     "yaw_of",
 ]
@@ -113,6 +114,22 @@ def transform_points(a_from_b: ArrayLike, points_b: ArrayLike) -> NDArray[np.flo
     t = as_array("a_from_b", a_from_b, (4, 4))
     pts = as_array("points_b", points_b, (None, 3))
     out: NDArray[np.float64] = pts @ t[:3, :3].T + t[:3, 3]
+    return out
+
+
+def transform_points_blas_free(
+    a_from_b: NDArray[np.float64], points_b: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """(N, 3) points mapped by a (4, 4) or (3, 4) transform, without a BLAS call.
+
+    numpy's (N, 3) @ (3, 3) goes through multi-threaded BLAS, which on a shared
+    CPU (or right after open3d's ray casting) was 5-40x slower than these nine
+    multiply-adds (DESIGN.md section 5). No validation: for inner loops.
+    """
+    out = np.empty((points_b.shape[0], 3))
+    x, y, z = points_b[:, 0], points_b[:, 1], points_b[:, 2]
+    for r in range(3):
+        out[:, r] = a_from_b[r, 0] * x + a_from_b[r, 1] * y + a_from_b[r, 2] * z + a_from_b[r, 3]
     return out
 
 

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.errors import ConfigError, ShapeError
+from anyimagenav.geometry.transforms import invert_se3, transform_points_blas_free
 from anyimagenav.types import CameraIntrinsics
 
 __all__ = ["FreeSpaceSource", "VisibilityConfig", "unobserved_rays"]
@@ -116,15 +117,11 @@ def unobserved_rays(
     f = np.asarray(cfg.fractions, dtype=np.float64)
     # (N * F, 3) points in the target camera, then in the world.
     pts = (rays[:, None, :] * (depth[:, None] * f[None, :])[..., None]).reshape(-1, 3)
-    world = _transform(np.asarray(world_from_target, dtype=np.float64), pts)
+    world = transform_points_blas_free(np.asarray(world_from_target, dtype=np.float64), pts)
     seen = np.zeros(world.shape[0], dtype=bool)  # imaged by some source
     free = np.zeros(world.shape[0], dtype=bool)  # in front of what some source saw
     for src in sources:
-        sw = np.asarray(src.world_from_cam, dtype=np.float64)
-        cam_from_world = np.eye(4)
-        cam_from_world[:3, :3] = sw[:3, :3].T
-        cam_from_world[:3, 3] = -sw[:3, :3].T @ sw[:3, 3]
-        q = _transform(cam_from_world, world)
+        q = transform_points_blas_free(invert_se3(src.world_from_cam), world)
         z = q[:, 2]
         front = z > 1e-3
         safe = np.where(front, z, 1.0)
@@ -140,14 +137,4 @@ def unobserved_rays(
         free[idx[z[idx] <= d * (1.0 + cfg.rel_tol) + cfg.abs_tol_m]] = True
     hidden = (seen & ~free).reshape(n, f.size)
     out[:] = hidden.any(axis=1)
-    return out
-
-
-def _transform(a_from_b: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(N, 3) points mapped by a (4, 4) transform with nine multiply-adds, no BLAS call
-    (numpy's (N, 3) @ (3, 3) dispatches to threaded BLAS; DESIGN.md section 5)."""
-    out = np.empty((points.shape[0], 3))
-    x, y, z = points[:, 0], points[:, 1], points[:, 2]
-    for r in range(3):
-        out[:, r] = a_from_b[r, 0] * x + a_from_b[r, 1] * y + a_from_b[r, 2] * z + a_from_b[r, 3]
     return out

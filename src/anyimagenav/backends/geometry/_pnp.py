@@ -16,7 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from anyimagenav.errors import ConfigError
-from anyimagenav.geometry.transforms import invert_se3
+from anyimagenav.geometry.camera import pixel_rays
+from anyimagenav.geometry.transforms import invert_se3, transform_points_blas_free
 from anyimagenav.geometry.visibility import FreeSpaceSource, VisibilityConfig, unobserved_rays
 from anyimagenav.types import CameraIntrinsics
 
@@ -32,22 +33,6 @@ __all__ = [
     "solve_pnp_ransac",
     "transform_points_blas_free",
 ]
-
-
-def transform_points_blas_free(
-    a_from_b: NDArray[np.float64], points_b: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """(N, 3) points mapped by a (4, 4) or (3, 4) transform, without a BLAS call.
-
-    numpy's (N, 3) @ (3, 3) goes through multi-threaded BLAS, which on a shared
-    CPU (or right after open3d's ray casting) was 5-40x slower than these nine
-    multiply-adds (DESIGN.md section 5).
-    """
-    out = np.empty((points_b.shape[0], 3))
-    x, y, z = points_b[:, 0], points_b[:, 1], points_b[:, 2]
-    for r in range(3):
-        out[:, r] = a_from_b[r, 0] * x + a_from_b[r, 1] * y + a_from_b[r, 2] * z + a_from_b[r, 3]
-    return out
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -473,11 +458,7 @@ def _drop_unobserved(
     covered = np.flatnonzero(mask)
     if covered.size == 0 or not sources:
         return mask
-    u = covered % target.width + 0.5
-    v = covered // target.width + 0.5
-    rays = np.stack(
-        [(u - target.cx) / target.fx, (v - target.cy) / target.fy, np.ones(covered.size)], axis=1
-    )
+    rays = pixel_rays(target).reshape(-1, 3)[covered]
     hidden = unobserved_rays(rays, depth[covered], invert_se3(cam_from_world), sources, visibility)
     out: NDArray[np.bool_] = mask.copy()
     out[covered[hidden]] = False

@@ -666,7 +666,11 @@ class WeightFreeGeometry:
         rows, cols = np.nonzero(np.isfinite(depth) & (depth > lo) & (depth < hi))
         z = depth[rows, cols]
         cam = np.stack([(cols + 0.5 - k.cx) / k.fx * z, (rows + 0.5 - k.cy) / k.fy * z, z], axis=1)
-        free = FreeSpaceSource(np.where(depth > lo, depth, 0.0), k, pose)
+        free = (
+            FreeSpaceSource(np.where(depth > lo, depth, 0.0), k, pose)
+            if self.config.photometric_free_space
+            else None
+        )
         return WarpSource(grey[rows, cols], transform_points_blas_free(pose, cam), free)
 
     def _register(self, views: list[GeometryView], q: int, keyframes: list[int]) -> _QueryResult:
