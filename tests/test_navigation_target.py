@@ -81,6 +81,40 @@ def test_goal_estimate_from_a_localization() -> None:
     assert [e.kind for e in notes] == [EventKind.ESTIMATE_REJECTED] * 2
 
 
+def test_a_refused_place_is_asked_of_the_snapped_target(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Arrival checks remember the target they stood on; a pose inside a wall snaps
+    0.3 m out, beyond the 0.25 m refusal radius from the pose itself, so the refusal
+    is asked of the snapped target (a wrong place in dev3 was re-accepted three times)."""
+    occ = OccupancyMap(OccupancyMapConfig(cell_m=0.1), spec=SPEC)
+    occ.explored[...] = True
+    cm = Costmap(occ, BlockedCells(0.1, body_radius_m=0.18, cell_m=0.1), SafeFMMPlanner())
+
+    def free_grid() -> np.ndarray:  # the wall at x in [1.0, 1.2) on whatever grid the map has
+        free = np.ones(occ.spec.shape, bool)
+        x0 = occ.spec.origin_xy_m[0]
+        free[:, round((1.0 - x0) / 0.1) : round((1.2 - x0) / 0.1)] = False
+        return free
+
+    monkeypatch.setattr(cm, "free_grid", free_grid)
+    pose = look_at([1.05, 1.05, 0.88], [1.05, 2.05, 0.88])  # inside the wall
+    loc = LocalizationResult(accepted=True, reason="", goal_world_from_cam=pose)
+    target = np.array([0.75, 1.05])  # where it snaps (test_goal_in_a_wall_snaps_with_a_margin)
+    asked: list[np.ndarray] = []
+
+    def refused(xy: np.ndarray) -> bool:
+        asked.append(np.array(xy))
+        return math.dist(xy, target) < 0.25
+
+    notes: list = []
+    assert goal_estimate(loc, 0.9, 5, cm, notes, refused=refused) is None
+    np.testing.assert_allclose(asked[0], target)
+    assert [e.kind for e in notes] == [EventKind.ESTIMATE_REJECTED]
+    assert "failed the arrival check before" in notes[0].detail
+    kept = goal_estimate(loc, 0.9, 5, cm, [], refused=lambda xy: math.dist(xy, (1.05, 1.05)) < 0.25)
+    assert kept is not None and kept.snapped_m == pytest.approx(0.3)
+    np.testing.assert_allclose(kept.target_xy, target)
+
+
 def test_heading_of_a_vertical_camera() -> None:
     # Looking straight down with image right = world -Y: the heading is +X (yaw 0).
     pose = np.eye(4)

@@ -235,8 +235,9 @@ def goal_estimate(
 ) -> GoalEstimate | None:
     """A :class:`GoalEstimate` from an accepted localization, or None (noted) when refused.
 
-    Refused: a non-finite pose, a position ``refused`` says no to (e.g. it failed
-    an arrival check before), or inside an obstacle with no free cell near.
+    Refused: a non-finite pose, a target ``refused`` says no to (e.g. it failed
+    an arrival check before; asked of the target after snapping, the place the
+    arrival check stood on), or inside an obstacle with no free cell near.
 
     Args:
         localization: An accepted localization (``goal_world_from_cam`` set).
@@ -245,7 +246,7 @@ def goal_estimate(
         costmap: Free space (the map grows to hold the goal).
         notes: Diagnostic events are appended here.
         config: Snap radius and margin.
-        refused: Positions not to accept.
+        refused: Targets (2,) not to accept, asked after snapping.
     """
     cfg = config if config is not None else TargetPlacementConfig()
     pose = localization.goal_world_from_cam
@@ -253,11 +254,6 @@ def goal_estimate(
         notes.append(Event(EventKind.ESTIMATE_REJECTED, "estimate rejected: non-finite pose"))
         return None
     goal_xy = pose[:2, 3].copy()
-    if refused is not None and refused(goal_xy):
-        notes.append(
-            Event(EventKind.ESTIMATE_REJECTED, "estimate rejected: failed the arrival check before")
-        )
-        return None
     occ = costmap.occupancy
     far = distance_from_explored_m(goal_xy, occ.explored, occ.spec) if occ.has_grid else 0.0
     if far > cfg.max_distance_from_explored_m:
@@ -280,6 +276,13 @@ def goal_estimate(
             f"estimate rejected: inside an obstacle, no reachable cell within {cfg.snap_radius_m} m"
         )
         notes.append(Event(EventKind.ESTIMATE_REJECTED, msg))
+        return None
+    # Arrival checks remember the target they stood on, so the target is what is
+    # compared: a pose inside furniture snaps out by more than the refusal radius.
+    if refused is not None and refused(spot.target_xy):
+        notes.append(
+            Event(EventKind.ESTIMATE_REJECTED, "estimate rejected: failed the arrival check before")
+        )
         return None
     if spot.status is PlacementStatus.SNAPPED:
         msg = f"estimate snapped {spot.snapped_m:.2f} m out of an obstacle"
