@@ -135,6 +135,26 @@ def test_rejections_are_remembered() -> None:
     assert res.verdict is ArrivalVerdict.CONFIRMED and res.ncc is None
 
 
+@pytest.mark.parametrize("free_space", [True, False])
+def test_the_free_space_setting_reaches_the_view_agreement(
+    free_space: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import anyimagenav.navigation.arrival as arrival_module
+
+    seen: list[bool] = []
+    real = arrival_module.best_view_agreement
+
+    def spy(*args: Any, **kwargs: Any) -> Any:
+        seen.append(kwargs["free_space"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(arrival_module, "best_view_agreement", spy)
+    _, res, _ = check(Verifier(), Localizer(0.3), photometric_free_space=free_space)
+    assert seen == [free_space]
+    # A flat frame facing the camera hides nothing: the verdict is the same either way.
+    assert res.verdict is ArrivalVerdict.CONFIRMED and res.ncc == pytest.approx(1.0)
+
+
 def test_photometric_check_rerenders_from_the_estimate() -> None:
     # The frame is the goal photo seen 1 m in front of a plane. An estimate 0.4 m to the
     # side re-renders a shifted image (rejected); one that looks away covers nothing,

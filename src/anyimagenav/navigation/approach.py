@@ -96,6 +96,13 @@ class ApproachConfig:
     wrong place stays unrelated. 0 with ``photometric_search_deg`` 0: no search."""
     photometric_search_deg: float = 3.0
     """Yaw step of that search, degrees."""
+    photometric_free_space: bool = True
+    """The photometric check leaves out the photo pixels whose ray crosses space the
+    current frame saw hidden behind something nearer (a photo taken higher than the
+    robot's camera sees table tops the frame saw edge-on, which the re-rendering would
+    fill with the floor behind; :func:`~anyimagenav.geometry.view_agreement`'s
+    ``free_space``). False saves most of the check's time (its cost is measured in
+    docs/performance.md, session 17) and re-renders every pixel the warp reaches."""
     photometric_min_coverage: float = 0.25
     """The photometric check judges only when the re-rendered frame covers at least
     this fraction of the goal photo (a much wider goal camera, or depth out of range)."""

@@ -245,6 +245,7 @@ class ArrivalCheck:
                 search_deg=ap.photometric_search_deg,
                 min_coverage=ap.photometric_min_coverage,
                 accept=lambda a: _photometric_failure(a, ap) is None,
+                free_space=ap.photometric_free_space,
             ).agreement
             coverage, structure = agreement.coverage, agreement.structure_coverage
             if coverage >= ap.photometric_min_coverage:
