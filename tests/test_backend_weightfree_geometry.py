@@ -638,9 +638,10 @@ def test_zbuffer_keeps_the_nearest_surface() -> None:
     lin = np.array([3, 3, 1, 3, 0])
     z = np.array([2.0, 0.5, 1.0, 0.7, 4.0])
     val = np.array([0.1, 0.2, 0.3, 0.4, 0.5], np.float32)
-    img, mask = _pnp._zbuffer(lin, z, val, 5)
+    img, mask, depth = _pnp._zbuffer(lin, z, val, 5)
     np.testing.assert_array_equal(mask, [True, True, False, True, False])
     np.testing.assert_allclose(img, [0.5, 0.3, 0.0, 0.2, 0.0])
+    np.testing.assert_allclose(depth, [4.0, 1.0, 0.0, 0.5, 0.0])
 
 
 def test_gate_iterations_follow_the_acceptable_inlier_ratio() -> None:

@@ -421,15 +421,8 @@ def _splat(
 
 def _zbuffer(
     lin: NDArray[np.intp], z: NDArray[np.float64], val: NDArray[np.float32], size: int
-) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
-    img, mask, _ = _zbuffer_depth(lin, z, val, size)
-    return img, mask
-
-
-def _zbuffer_depth(
-    lin: NDArray[np.intp], z: NDArray[np.float64], val: NDArray[np.float32], size: int
 ) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float64]]:
-    """:func:`_zbuffer` that also returns the depth of the surface each pixel shows."""
+    """Per pixel the nearest point: ``(value, covered, depth)`` images, each (size,)."""
     img = np.zeros(size, np.float32)
     mask = np.zeros(size, bool)
     depth = np.zeros(size, np.float64)
@@ -449,17 +442,19 @@ def _zbuffer_depth(
 def _drop_unobserved(
     mask: NDArray[np.bool_],
     depth: NDArray[np.float64],
-    cam_from_world: NDArray[np.float64],
-    target: CameraIntrinsics,
+    rays: NDArray[np.float64],
+    world_from_target: NDArray[np.float64],
     sources: list[FreeSpaceSource],
     visibility: VisibilityConfig,
 ) -> NDArray[np.bool_]:
-    """``mask`` without the pixels whose ray crosses space no source saw (free-space test)."""
+    """``mask`` without the pixels whose ray crosses space no source saw (free-space test).
+
+    ``rays``: (size, 3) the target's pixel rays (:func:`pixel_rays`, flattened).
+    """
     covered = np.flatnonzero(mask)
     if covered.size == 0 or not sources:
         return mask
-    rays = pixel_rays(target).reshape(-1, 3)[covered]
-    hidden = unobserved_rays(rays, depth[covered], invert_se3(cam_from_world), sources, visibility)
+    hidden = unobserved_rays(rays[covered], depth[covered], world_from_target, sources, visibility)
     out: NDArray[np.bool_] = mask.copy()
     out[covered[hidden]] = False
     return out
@@ -548,6 +543,9 @@ def photometric_scores(
     shape = (target.height, target.width)
     per: dict[int, float] = {}
     parts = []
+    if visibility is not None:  # pose-only work of the free-space test, once per call
+        rays = pixel_rays(target).reshape(-1, 3)
+        world_from_target = invert_se3(cam_from_world)
 
     def visible(
         mask: NDArray[np.bool_], depth: NDArray[np.float64], srcs: list[WarpSource]
@@ -555,13 +553,13 @@ def photometric_scores(
         if visibility is None:
             return mask
         free = [s.free_space for s in srcs if s.free_space is not None]
-        return _drop_unobserved(mask, depth, cam_from_world, target, free, visibility)
+        return _drop_unobserved(mask, depth, rays, world_from_target, free, visibility)
 
     for idx, src in sources.items():
         lin, z, val = _splat(src, cam_from_world, target)
         parts.append((lin, z, val))
         if per_view:
-            img, mask, depth = _zbuffer_depth(lin, z, val, size)
+            img, mask, depth = _zbuffer(lin, z, val, size)
             mask = visible(mask, depth, [src])
             per[idx] = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma, highpass_sigma)[0]
     if not parts:
@@ -569,7 +567,7 @@ def photometric_scores(
     lin = np.concatenate([p[0] for p in parts])
     z = np.concatenate([p[1] for p in parts])
     val = np.concatenate([p[2] for p in parts])
-    img, mask, depth = _zbuffer_depth(lin, z, val, size)
+    img, mask, depth = _zbuffer(lin, z, val, size)
     mask = visible(mask, depth, list(sources.values()))
     ncc, coverage = _ncc(cv2, img, mask, goal_grey, shape, blur_sigma, highpass_sigma)
     return ncc, coverage, per
