@@ -156,6 +156,72 @@ def test_safe_planner_never_uses_gap_narrower_than_body_plain_does() -> None:
     assert safe.cost_m > plain.cost_m
 
 
+def narrow_gap_map(gap_cells: int) -> tuple[NDArray[np.bool_], GridSpec]:
+    """A wall at x = 3.0-3.2 m whose only opening is ``gap_cells`` cells wide at y = 1 m."""
+    obst, spec = empty(6.0, 2.0)
+    fill_box(obst, spec, 3.0, 3.2, 0.0, 2.0)
+    half = gap_cells * CELL / 2
+    free = np.zeros_like(obst)
+    fill_box(free, spec, 3.0, 3.2, 1.0 - half, 1.0 + half)
+    obst &= ~free
+    assert (~obst[:, 61]).sum() == gap_cells
+    return obst, spec
+
+
+def test_a_gap_one_cell_too_narrow_on_the_grid_is_squeezed_through() -> None:
+    # 7 cells (0.35 m): 0.175 m clearance at its centre, below r_agent = 0.18 but
+    # above r_agent - squeeze_m = 0.13. The only way across.
+    obst, spec = narrow_gap_map(7)
+    start, target = np.array([1.5, 1.0]), np.array([4.5, 1.0])
+    strict = SafeFMMPlanner(SafeFMMPlannerConfig(squeeze_m=0.0)).plan(
+        obst, spec, start, 0.0, target
+    )
+    assert strict.status is PlanStatus.NO_VALID_PATH
+    res = SafeFMMPlanner().plan(obst, spec, start, 0.0, target)
+    assert res.ok and res.diagnostics["squeezed"] == 1.0
+    assert crosses(res.path_xy, 0.85, 1.15)
+    assert "no_valid_path with 0.18 m clearance; planned with 0.13 m" in res.message
+    # Along the path the clearance never drops below the squeezed radius.
+    clear = clearance_m(obst, CELL)
+    cells = spec.world_to_cell(res.path_xy[1:])
+    assert clear[cells[:, 0], cells[:, 1]].min() >= 0.13 - 1e-9
+    # A 5-cell gap (0.125 m clearance) stays closed: the squeeze is one cell, not any.
+    obst5, spec5 = narrow_gap_map(5)
+    res5 = SafeFMMPlanner().plan(obst5, spec5, start, 0.0, target)
+    assert res5.status is PlanStatus.NO_VALID_PATH and "squeezed" not in res5.diagnostics
+
+
+def test_a_wider_path_is_preferred_to_squeezing() -> None:
+    # gap_map has the same 7-cell gap and a 1.2 m opening: no squeeze, the opening.
+    obst, spec = gap_map()
+    res = SafeFMMPlanner().plan(obst, spec, np.array([1.5, 1.0]), 0.0, np.array([4.5, 1.0]))
+    assert res.ok and "squeezed" not in res.diagnostics
+    assert crosses(res.path_xy, 2.6, 3.8) and not crosses(res.path_xy, 0.0, 2.55)
+
+
+def test_a_start_in_a_pocket_narrower_than_the_body_on_the_grid_gets_out() -> None:
+    # The robot stands in a 7-cell-wide dead-end slot (it drove in, so it fits):
+    # every cell around it is inside r_agent of a wall on the grid.
+    obst, spec = empty(4.0, 3.0)
+    fill_box(obst, spec, 1.0, 3.0, 1.175, 1.4)
+    fill_box(obst, spec, 1.0, 3.0, 0.6, 0.825)
+    fill_box(obst, spec, 2.8, 3.0, 0.825, 1.175)
+    start, target = np.array([2.5, 1.0]), np.array([0.5, 2.5])
+    strict = SafeFMMPlanner(SafeFMMPlannerConfig(squeeze_m=0.0)).plan(
+        obst, spec, start, 0.0, target
+    )
+    assert strict.status is PlanStatus.START_OCCUPIED
+    res = SafeFMMPlanner().plan(obst, spec, start, 0.0, target)
+    assert res.ok and res.diagnostics["squeezed"] == 1.0
+    assert np.hypot(*(res.path_xy[-1] - target)) <= 0.5 + 0.25 + 0.05
+
+
+def test_squeeze_m_is_validated() -> None:
+    for bad in (-0.01, 0.18, 0.3, math.nan):
+        with pytest.raises(ConfigError, match="squeeze_m"):
+            SafeFMMPlannerConfig(squeeze_m=bad)
+
+
 def test_safe_planner_keeps_r_safe_clearance_in_a_1_2m_corridor() -> None:
     # An L-shaped corridor 1.2 m wide: along +X at y in [1, 2.2], then up +Y at x in [5, 6.2].
     obst, spec = np.ones((160, 160), dtype=bool), GridSpec((0.0, 0.0), CELL, (160, 160))
