@@ -167,36 +167,27 @@ class Explorer:
         self._last_extract = step
         spec = occupancy.spec
         traversable = occupancy.traversable & ~obstacles
+        dist = planner.distance_from(
+            obstacles,
+            spec,
+            xy,
+            max_distance_m=self.config.explore.max_frontier_distance_m,
+            region=occupancy.explored,
+        )
         rel = self.relevance.values_on(spec) if self.relevance.has_grid else None
-
-        def reachable(squeeze: bool) -> list[Frontier]:
-            dist = planner.distance_from(
-                obstacles,
-                spec,
-                xy,
-                max_distance_m=self.config.explore.max_frontier_distance_m,
-                region=occupancy.explored,
-                squeeze=squeeze,
-            )
-            fronts = extract_frontiers(
-                occupancy.explored,
-                traversable,
-                spec,
-                relevance=rel,
-                distance_field=dist,
-                config=self._frontier_cfg,
-            )
-            return [
-                f
-                for f in fronts
-                if math.isfinite(f.distance_m) and not self._blacklisted(f.waypoint_xy, 0.5)
-            ]
-
-        fronts = reachable(False)
-        if not fronts and planner.config.squeeze_m > 0:
-            # Nothing reachable with the full body radius: the frontiers behind a gap
-            # one grid cell too narrow (the planner squeezes through it the same way).
-            fronts = reachable(True)
+        fronts = extract_frontiers(
+            occupancy.explored,
+            traversable,
+            spec,
+            relevance=rel,
+            distance_field=dist,
+            config=self._frontier_cfg,
+        )
+        fronts = [
+            f
+            for f in fronts
+            if math.isfinite(f.distance_m) and not self._blacklisted(f.waypoint_xy, 0.5)
+        ]
         self.last_frontiers = fronts
         if not fronts:
             self._target = None

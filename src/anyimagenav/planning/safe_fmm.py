@@ -204,7 +204,6 @@ class SafeFMMPlanner:
         region: NDArray[np.bool_] | None = None,
         region_margin_m: float = 1.0,
         downsample: int = 1,
-        squeeze: bool = False,
     ) -> NDArray[np.float64]:
         """Geodesic distance (metres) from ``xy`` to every cell through non-excluded cells.
 
@@ -227,10 +226,6 @@ class SafeFMMPlanner:
                 free if any of its cells is; the hard-exclusion band is >= 3 cells
                 wide at the defaults, so no wall is bridged at 2). Distances are
                 then accurate to about ``downsample * cell_m``; ~4x faster at 2.
-            squeeze: March with the hard exclusion ``squeeze_m`` smaller (the
-                fallback :meth:`plan` uses when no path keeps ``agent_radius_m``):
-                what a caller asks when nothing is reachable with the full radius
-                (obstacle grids only; ignored for a traversable grid).
 
         Returns:
             (rows, cols) float64 metres, ``inf`` where unreachable (or outside the box).
@@ -258,11 +253,8 @@ class SafeFMMPlanner:
             c0, c1 = max(0, lo_c - pad), min(spec.cols, hi_c + pad + 1)
         obst = obstacles[r0:r1, c0:c1]
         s_rc = start_rc - np.array([r0, c0])
-        radius = cfg.agent_radius_m
-        if squeeze and grid_kind == "obstacles":
-            radius -= cfg.squeeze_m
-        safe = (self._clearance(obst, spec.cell_m, grid_kind) >= radius) & ~obst
-        _paint_disk(safe, s_rc, radius / spec.cell_m, value=True, keep=~obst)
+        safe = (self._clearance(obst, spec.cell_m, grid_kind) >= cfg.agent_radius_m) & ~obst
+        _paint_disk(safe, s_rc, cfg.agent_radius_m / spec.cell_m, value=True, keep=~obst)
         if isinstance(downsample, bool) or not isinstance(downsample, numbers.Integral):
             raise ConfigError(f"downsample must be a whole number >= 1, got {downsample!r}")
         if downsample < 1:
