@@ -213,6 +213,31 @@ def test_chroma_distance_ignores_camera_colour_and_sees_other_colours() -> None:
     assert chroma(np.clip(grey * other_floor, 0, 255).astype(np.uint8)) > 0.2  # 0.45
 
 
+def test_chroma_correlation_ignores_camera_colour_and_sees_colours_elsewhere() -> None:
+    grey = IMG[:, :, :1].astype(np.float64)
+    # A pink left wall beside a purple right one (the photo) ...
+    cols = np.arange(64)[None, :, None]
+    two_walls = np.where(cols < 28, [1.0, 0.55, 0.65], [0.8, 0.7, 0.95])
+    photo = np.clip(grey * two_walls, 0, 255).astype(np.uint8)
+
+    def corr(frame: np.ndarray, target: np.ndarray = photo) -> float:
+        return view_agreement(frame, PLANE, K, np.eye(4), target, K, np.eye(4)).chroma_correlation
+
+    assert corr(photo) == pytest.approx(1.0, abs=1e-9)
+    # ... seen through another camera's white balance, exposure and tone curve: alike.
+    gains = np.clip(photo * np.array([1.2, 1.0, 0.8]) * 0.9, 0, 255).astype(np.uint8)
+    gamma = (255 * (photo / 255.0) ** 2.2).astype(np.uint8)
+    assert corr(gains) > 0.99 and corr(gamma) > 0.97
+    # A frame whose walls are both purple (a look-alike corner): the colours differ.
+    purple = np.clip(grey * np.array([0.8, 0.7, 0.95]), 0, 255).astype(np.uint8)
+    assert abs(corr(purple)) < 0.5  # measured -0.18: uint8 rounding, no arrangement
+    # The colours the other way round: anti-correlated.
+    swapped = np.clip(grey * np.where(cols < 28, [0.8, 0.7, 0.95], [1.0, 0.55, 0.65]), 0, 255)
+    assert corr(swapped.astype(np.uint8)) < -0.9
+    # A grey photo has no colour arrangement to compare: not judged.
+    assert corr(purple, IMG) == 1.0
+
+
 def _strong_left_faint_right() -> np.ndarray:
     """A photo whose structure is all in its left half: the texture at full contrast
     there, at a tenth of it on the right (a bare floor or wall)."""

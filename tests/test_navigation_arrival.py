@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from anyimagenav.backends.base import GeometryView
+from anyimagenav.errors import ConfigError
 from anyimagenav.localization import LocalizationResult, VerificationResult
 from anyimagenav.navigation import (
     ApproachConfig,
@@ -267,11 +268,24 @@ def test_a_view_of_other_colours_is_rejected() -> None:
     photo[32:] *= brown
     view[32:] *= blue
     photo, view = photo.astype(np.uint8), view.astype(np.uint8)
-    # Off by default (the geometric check decides); on, it rejects before any call.
-    _, res, _ = check(Verifier(), Localizer(0.1), rgb=view, goal_rgb=photo)
+    # The colour arrangement (on by default) rejects it before any call: the floor is
+    # warmer than the wall in the photo, colder in the view.
+    _, res, _ = check(Verifier(crash=True), Localizer(0.0), rgb=view, goal_rgb=photo)
+    assert res.verdict is ArrivalVerdict.REJECTED and not res.verify_called
+    assert "arranged otherwise (correlation -0.94 < 0.85)" in res.reason
+    # Without it, the geometric check decides; the colour distance (off by default)
+    # rejects it too.
+    _, res, _ = check(
+        Verifier(), Localizer(0.1), rgb=view, goal_rgb=photo, photometric_min_chroma_corr=None
+    )
     assert res.verdict is ArrivalVerdict.CONFIRMED
     _, res, _ = check(
-        Verifier(crash=True), Localizer(0.0), rgb=view, goal_rgb=photo, photometric_max_chroma=0.15
+        Verifier(crash=True),
+        Localizer(0.0),
+        rgb=view,
+        goal_rgb=photo,
+        photometric_max_chroma=0.15,
+        photometric_min_chroma_corr=None,
     )
     assert res.verdict is ArrivalVerdict.REJECTED and not res.verify_called
     assert res.ncc is not None and res.ncc > 0.95
@@ -282,6 +296,8 @@ def test_a_view_of_other_colours_is_rejected() -> None:
         Verifier(), Localizer(0.1), rgb=view, goal_rgb=tinted, photometric_max_chroma=0.15
     )
     assert res.verdict is ArrivalVerdict.CONFIRMED
+    with pytest.raises(ConfigError, match="photometric_min_chroma_corr"):
+        ApproachConfig(photometric_min_chroma_corr=1.5)
 
 
 def test_fault_limit_and_switch() -> None:

@@ -57,6 +57,17 @@ class ViewAgreement:
     spread fitted to the frame's: gamma and saturation mostly do). About 0.01-0.05
     at the same place, 0.1-0.2 when a wooden floor is compared with a tiled one;
     0 when no cell is covered that well."""
+    chroma_correlation: float = 1.0
+    """How alike the *arrangement* of colours is: the correlation, over the grid cells
+    covered at least half, of the frame's and the photo's per-cell log-chromaticity
+    (log R/G, log B/G, each image's mean removed). Exposure and white balance shift
+    these and drop out with the mean; a gamma or saturation change scales them and
+    leaves the correlation alone. Measured on a development split with a person's
+    goal photos: 0.96-1.00 at the true place, 0.33-0.79 at the wrong places that
+    matched in grey (a purple wall where the photo shows a pink striped one). 1.0
+    (nothing to tell) when the photo's cells vary in colour by less than
+    0.03 (RMS) or fewer than two cells are covered; 0.0 when the
+    photo's colours vary and the frame's do not."""
     structure_coverage: float = 0.0
     """Fraction of the photo's *structure* the frame covers: the share of the photo's
     band-passed energy (over the whole photo, the band-pass of ``highpass_sigma_px``;
@@ -243,6 +254,11 @@ def _cell_nccs(
     return ncc[usable], (vyy / n)[usable]
 
 
+_CHROMA_MIN_SPREAD = 0.03
+"""RMS of a photo's per-cell log-chromaticity deviations below which its colours are
+too uniform for :attr:`ViewAgreement.chroma_correlation` to tell anything (1.0)."""
+
+
 def _cell_chroma_distances(
     a: NDArray[np.float64],
     b: NDArray[np.float64],
@@ -250,13 +266,17 @@ def _cell_chroma_distances(
     cell: NDArray[np.intp],
     covered: NDArray[np.float64],
     usable: NDArray[np.bool_],
-) -> NDArray[np.float64]:
-    """Colour difference of (h, w, 3) images ``a`` and ``b`` in each usable grid cell.
+) -> tuple[NDArray[np.float64], float]:
+    """Colour difference of (h, w, 3) images ``a`` and ``b`` in each usable grid cell,
+    and the correlation of their colour arrangements.
 
     Each cell's mean colour becomes a log-chromaticity (log R/G, log B/G), minus the
     image's mean over the cells: exposure and white-balance gains drop out, and a
     gamma or saturation change scales what is left, so ``b``'s is scaled by the one
-    gain in [0.5, 2.5] that fits ``a``'s best. The distance is the rest.
+    gain in [0.5, 2.5] that fits ``a``'s best. The distance is the rest. The
+    correlation (see :attr:`ViewAgreement.chroma_correlation`) is 1.0 when ``b``'s
+    per-cell deviations have an RMS below ``_CHROMA_MIN_SPREAD`` or fewer than two
+    cells are usable.
     """
     n_cells = covered.size
     idx = cell[sel]
@@ -272,7 +292,12 @@ def _cell_chroma_distances(
     da, db = dev
     power = float((db * db).sum())
     gain = float(np.clip((da * db).sum() / power, 0.5, 2.5)) if power > 1e-12 else 1.0
-    return np.asarray(np.linalg.norm(da - gain * db, axis=1), np.float64)
+    dist = np.asarray(np.linalg.norm(da - gain * db, axis=1), np.float64)
+    corr = 1.0
+    if len(db) >= 2 and math.sqrt(power / len(db)) >= _CHROMA_MIN_SPREAD:
+        power_a = float((da * da).sum())
+        corr = float((da * db).sum() / math.sqrt(power_a * power)) if power_a > 1e-18 else 0.0
+    return dist, corr
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -472,7 +497,7 @@ def _score(
         worst = float(per_cell[structured].min()) if energy.max() > 0 else ncc
     rendered_rgb = np.zeros((tw * th, 3))
     rendered_rgb[lin] = prep.rgb[winners]
-    chroma = _cell_chroma_distances(
+    chroma, chroma_corr = _cell_chroma_distances(
         rendered_rgb.reshape(th, tw, 3), prep.photo_rgb, sel, cell, covered, usable
     )
     return ViewAgreement(
@@ -480,6 +505,7 @@ def _score(
         coverage,
         worst,
         float(chroma.mean()) if chroma.size else 0.0,
+        chroma_corr,
         structure,
         in_view,
     )

@@ -88,6 +88,16 @@ class ApproachConfig:
     goal photo whose gamma differs by 2.2 (a linear-light renderer) already scores
     up to 0.13 at the right place. Worth it (about 0.1) when the goal photos come
     from the robot's own camera."""
+    photometric_min_chroma_corr: float | None = 0.85
+    """And the colours must be arranged alike: the re-rendered frame's
+    :attr:`~anyimagenav.geometry.ViewAgreement.chroma_correlation` (per-cell
+    log-chromaticity; exposure, white balance, gamma and saturation drop out) must
+    reach this (None: off; beyond the paper). Measured on every arrival check of the
+    ``dev3`` split with a person's goal photos: 57 checks at the true place that pass
+    the other tests score 0.96-1.00; the three wrong places (2.4-6.9 m off) that pass
+    them in grey score 0.75-0.79, and ``dev4``'s look-alike accepted 4.6 m off (a plain
+    purple wall where the photo has a pink striped one) 0.33. Photos whose colours
+    barely vary are not judged (1.0)."""
     photometric_search_m: float = 0.1
     """When the estimated goal camera does not reach ``photometric_min_ncc``, the
     check also tries it moved by this much right / left / forward / back (with
@@ -160,6 +170,12 @@ class ApproachConfig:
         check_count("ApproachConfig", "refuse_after_failures", self.refuse_after_failures)
         if not -1.0 <= self.photometric_min_ncc <= 1.0:
             raise ConfigError("ApproachConfig.photometric_min_ncc must be in [-1, 1]")
+        if self.photometric_min_chroma_corr is not None and not (
+            -1.0 <= self.photometric_min_chroma_corr <= 1.0
+        ):
+            raise ConfigError(
+                "ApproachConfig.photometric_min_chroma_corr must be in [-1, 1] or None"
+            )
         if self.photometric_max_chroma is not None and not self.photometric_max_chroma >= 0.0:
             raise ConfigError("ApproachConfig.photometric_max_chroma must be >= 0 or None")
         if not -1.0 <= self.photometric_min_cell_ncc <= 1.0:

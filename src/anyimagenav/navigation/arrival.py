@@ -145,6 +145,12 @@ def _photometric_failure(a: ViewAgreement, ap: ApproachConfig) -> str | None:
             f"matches the goal photo overall (NCC {a.ncc:.2f}) but not in one of its "
             f"structured parts (NCC {a.worst_cell_ncc:.2f} < {ap.photometric_min_cell_ncc})"
         )
+    corr = ap.photometric_min_chroma_corr
+    if corr is not None and a.chroma_correlation < corr:
+        return (
+            f"matches the goal photo in grey (NCC {a.ncc:.2f}) but its colours are "
+            f"arranged otherwise (correlation {a.chroma_correlation:.2f} < {corr})"
+        )
     limit = ap.photometric_max_chroma
     if limit is not None and a.chroma_distance > limit:
         return (
@@ -264,7 +270,8 @@ class ArrivalCheck:
                     Event(
                         EventKind.ARRIVAL_VIEW_MATCHED,
                         f"arrival view matches the goal photo (NCC {ncc:.2f}, worst part "
-                        f"{cell_ncc:.2f}, colour distance {agreement.chroma_distance:.3f}, "
+                        f"{cell_ncc:.2f}, colour distance {agreement.chroma_distance:.3f}, colour "
+                        f"correlation {agreement.chroma_correlation:.2f}, "
                         f"coverage {coverage:.2f}, structure {structure:.2f})",
                     )
                 )
