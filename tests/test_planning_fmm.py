@@ -13,6 +13,7 @@ from anyimagenav.errors import ConfigError, DegenerateInputError, ShapeError
 from anyimagenav.mapping import GridSpec
 from anyimagenav.planning import (
     FMMPlanner,
+    PlanResult,
     PlanStatus,
     SafeFMMPlanner,
     SafeFMMPlannerConfig,
@@ -168,16 +169,23 @@ def narrow_gap_map(gap_cells: int) -> tuple[NDArray[np.bool_], GridSpec]:
     return obst, spec
 
 
+def strict_and_squeezed(
+    obst: NDArray[np.bool_], spec: GridSpec, start: NDArray[np.float64], target: NDArray[np.float64]
+) -> tuple[PlanResult, PlanResult]:
+    """The same plan without the squeeze fallback and with the default one."""
+    strict = SafeFMMPlanner(SafeFMMPlannerConfig(squeeze_m=0.0))
+    return strict.plan(obst, spec, start, 0.0, target), SafeFMMPlanner().plan(
+        obst, spec, start, 0.0, target
+    )
+
+
 def test_a_gap_one_cell_too_narrow_on_the_grid_is_squeezed_through() -> None:
     # 7 cells (0.35 m): 0.175 m clearance at its centre, below r_agent = 0.18 but
     # above r_agent - squeeze_m = 0.13. The only way across.
     obst, spec = narrow_gap_map(7)
     start, target = np.array([1.5, 1.0]), np.array([4.5, 1.0])
-    strict = SafeFMMPlanner(SafeFMMPlannerConfig(squeeze_m=0.0)).plan(
-        obst, spec, start, 0.0, target
-    )
+    strict, res = strict_and_squeezed(obst, spec, start, target)
     assert strict.status is PlanStatus.NO_VALID_PATH
-    res = SafeFMMPlanner().plan(obst, spec, start, 0.0, target)
     assert res.ok and res.diagnostics["squeezed"] == 1.0
     assert crosses(res.path_xy, 0.85, 1.15)
     assert "no_valid_path with 0.18 m clearance; planned with 0.13 m" in res.message
@@ -207,11 +215,8 @@ def test_a_start_in_a_pocket_narrower_than_the_body_on_the_grid_gets_out() -> No
     fill_box(obst, spec, 1.0, 3.0, 0.6, 0.825)
     fill_box(obst, spec, 2.8, 3.0, 0.825, 1.175)
     start, target = np.array([2.5, 1.0]), np.array([0.5, 2.5])
-    strict = SafeFMMPlanner(SafeFMMPlannerConfig(squeeze_m=0.0)).plan(
-        obst, spec, start, 0.0, target
-    )
+    strict, res = strict_and_squeezed(obst, spec, start, target)
     assert strict.status is PlanStatus.START_OCCUPIED
-    res = SafeFMMPlanner().plan(obst, spec, start, 0.0, target)
     assert res.ok and res.diagnostics["squeezed"] == 1.0
     assert np.hypot(*(res.path_xy[-1] - target)) <= 0.5 + 0.25 + 0.05
 

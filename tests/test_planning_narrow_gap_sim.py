@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 
+from anyimagenav.geometry import yaw_of
 from anyimagenav.mapping import OccupancyMap, OccupancyMapConfig
 from anyimagenav.planning import PlanStatus, SafeFMMPlanner, SafeFMMPlannerConfig
 from anyimagenav.sim import MeshSimulator
@@ -33,9 +34,7 @@ def drive(gap_m: float, start: tuple[float, float], squeeze_m: float) -> tuple[f
     for _ in range(100):
         occ.update(obs)
         pose = obs.world_from_cam
-        res = planner.plan(
-            occ.obstacles, occ.spec, pose[:2, 3], math.atan2(pose[1, 2], pose[0, 2]), TARGET
-        )
+        res = planner.plan(occ.obstacles, occ.spec, pose[:2, 3], yaw_of(pose), TARGET)
         statuses.append(res.status.value)
         if res.reached:
             break
