@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from anyimagenav.errors import ConfigError
-from anyimagenav.eval.bootstrap import bootstrap_ci, ci_summary
+from anyimagenav.eval.bootstrap import bootstrap_ci, ci_summary, proportion_ci
 
 
 def test_constant_values_give_a_point_interval():
@@ -84,4 +84,55 @@ def test_ci_summary_groups_every_prefix():
     assert s["imagenav"]["eps_pos_m"]["median"][0] == pytest.approx(0.2)
     assert s["imagenav/easy"]["geometry_calls"]["mean"][0] == 20.0
     assert s["instance_imagenav/easy"]["n_errors"] == 1
-    assert s["imagenav/hard"]["success"]["mean"] == [1.0, 1.0, 1.0]
+    # One success of one: the Wilson interval, not a bootstrap point [1, 1].
+    lo = s["imagenav/hard"]["success"]["mean"][1]
+    assert s["imagenav/hard"]["success"]["mean"][::2] == [1.0, 1.0]
+    assert lo == pytest.approx(1.0 / (1.0 + _Z95**2), abs=1e-4)
+    # The other metrics keep the bootstrap (a point for one value).
+    assert s["imagenav/hard"]["eps_pos_m"]["mean"] == [0.2, 0.2, 0.2]
+
+
+# The 97.5 % quantile of the standard normal.
+_Z95 = 1.959963984540054
+
+
+def _wilson(k, n, z=_Z95):
+    # Wilson (1927): (p + z^2/2n +- z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n).
+    p = k / n
+    centre = p + z * z / (2 * n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return p, (centre - half) / (1 + z * z / n), (centre + half) / (1 + z * z / n)
+
+
+@pytest.mark.parametrize(("k", "n"), [(18, 20), (58, 60), (0, 12), (7, 7)])
+def test_proportion_ci_is_the_wilson_interval(k, n):
+    got = proportion_ci(k, n)
+    assert got == pytest.approx(_wilson(k, n), abs=1e-9)
+
+
+def test_all_successes_get_an_interval_below_one():
+    # 120 of 120: the bootstrap's [1, 1] would claim no episode could fail;
+    # Wilson's lower bound is n / (n + z^2) = 0.969.
+    est, lo, hi = proportion_ci(120, 120)
+    assert (est, hi) == (1.0, 1.0)
+    assert lo == pytest.approx(120 / (120 + _Z95**2), abs=1e-9)
+    assert round(lo, 3) == 0.969
+    recs = [_rec(str(i), "imagenav", "easy", 1, 0.01, 10) for i in range(120)]
+    assert ci_summary(recs, n_resamples=50)["all"]["success"]["mean"] == [1.0, lo, 1.0]
+    # 90 % coverage is narrower.
+    assert proportion_ci(120, 120, level=0.9)[1] > lo
+
+
+def test_proportion_ci_bad_input():
+    est, lo, hi = proportion_ci(0, 0)
+    assert math.isnan(est) and math.isnan(lo) and math.isnan(hi)
+    with pytest.raises(ConfigError, match="successes"):
+        proportion_ci(5, 4)
+    with pytest.raises(ConfigError, match="successes"):
+        proportion_ci(-1, 4)
+    with pytest.raises(ConfigError, match="successes must be an integer"):
+        proportion_ci(2.5, 4)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="n must"):
+        proportion_ci(0, -1)
+    with pytest.raises(ConfigError, match="level"):
+        proportion_ci(1, 2, level=0.0)

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from anyimagenav.errors import ConfigError
 from anyimagenav.eval.records import STATUS_OK
 
-__all__ = ["CI_METRICS", "bootstrap_ci", "ci_summary"]
+__all__ = ["CI_METRICS", "bootstrap_ci", "ci_summary", "proportion_ci"]
 
 
 def bootstrap_ci(
@@ -77,6 +77,42 @@ def bootstrap_ci(
     return est, float(lo), float(hi)
 
 
+def proportion_ci(successes: int, n: int, *, level: float = 0.95) -> tuple[float, float, float]:
+    """Point estimate and Wilson score interval of a success rate.
+
+    Args:
+        successes: Episodes that succeeded, in ``[0, n]``.
+        n: Episodes.
+        level: Coverage of the interval, in (0, 1).
+
+    Returns:
+        ``(successes / n, low, high)``; all NaN when ``n`` is 0.
+
+    Raises:
+        ConfigError: ``level`` outside (0, 1), a negative ``n``, or ``successes``
+            outside ``[0, n]``.
+
+    Example:
+        >>> est, lo, hi = proportion_ci(120, 120)
+        >>> est, round(lo, 3), hi
+        (1.0, 0.969, 1.0)
+    """
+    if not 0.0 < level < 1.0:
+        raise ConfigError(f"level must be in (0, 1), got {level}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ConfigError(f"n must be a non-negative integer, got {n!r}")
+    if isinstance(successes, bool) or not isinstance(successes, (int, np.integer)):
+        raise ConfigError(f"successes must be an integer, got {successes!r}")
+    if not 0 <= successes <= n:
+        raise ConfigError(f"successes must be in [0, n={n}], got {successes}")
+    if n == 0:
+        return math.nan, math.nan, math.nan
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(successes), int(n)).proportion_ci(confidence_level=level, method="wilson")
+    return successes / n, float(max(0.0, ci.low)), float(min(1.0, ci.high))
+
+
 CI_METRICS: tuple[str, ...] = ("success", "spl", "eps_pos_m", "eps_head_deg", "geometry_calls")
 """What :func:`ci_summary` reports: the record's ``metrics`` keys and ``geometry_calls``."""
 
@@ -97,7 +133,12 @@ def ci_summary(
     n_resamples: int = 2000,
     seed: int = 0,
 ) -> dict[str, dict[str, Any]]:
-    """Means, medians and bootstrap intervals of the episode metrics, per group.
+    """Means, medians and intervals of the episode metrics, per group.
+
+    Every interval is the percentile bootstrap of :func:`bootstrap_ci`, except the
+    mean of ``success`` when every value is 0 or 1: that is a success rate, and it
+    gets the Wilson score interval of :func:`proportion_ci` (a bootstrap interval
+    of an all-success group is a point).
 
     Args:
         records: Result records (one per episode); only ``status == "ok"`` ones count.
@@ -131,5 +172,8 @@ def ci_summary(
                 )
                 for stat in ("mean", "median")
             }
+            if metric == "success" and vals and all(v in (0.0, 1.0) for v in vals):
+                k = int(sum(vals))
+                entry[metric]["mean"] = list(proportion_ci(k, len(vals), level=level))
         out[name] = entry
     return out
