@@ -11,7 +11,8 @@ Instance ImageNav, easy / medium / hard) through
 stored in its record (``extra["funnel"]``).
 
 Prints SR, SPL, mean and median eps_pos / eps_head and geometry calls per
-episode with 95 % bootstrap intervals over episodes (2,000 seeded resamples),
+episode with 95 % intervals over episodes (Wilson's for the success rate, the
+percentile bootstrap with 2,000 seeded resamples for the rest),
 per task and difficulty, then the funnel per task and, last, one JSON object::
 
     python benchmarks/bench_generalization.py --split dev --mode continuous \
@@ -22,7 +23,10 @@ final reporting only: never tune on it. ``--scenes N`` runs the first N scenes o
 split (a documented subset); ``--generate-only`` checks that the split generates and
 prints its composition without running it; ``--camera 320x240@69`` runs the same
 episodes with another robot camera (ImageNav goal photos follow it; with
-``--suite-goal-camera`` they keep the suite's camera).
+``--suite-goal-camera`` they keep the suite's camera). ``--scene-seeds 9200-9223``
+instead of ``--split`` runs the same recipe on scenes never used before (labelled
+``fresh``; seeds of the named splits are refused): the unbiased check of a change
+decided on the development splits, when the test split has been looked at.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+from anyimagenav.errors import ConfigError
 from anyimagenav.eval.bootstrap import ci_summary
 from anyimagenav.eval.funnel import FUNNEL_STAGES, aggregate_funnel
 from anyimagenav.eval.harness import RESULTS_FILE, evaluate
@@ -47,7 +52,7 @@ RESAMPLES = 2000
 """Bootstrap resamples per statistic."""
 
 
-BENCH_NEEDS_ARGS = "--split {dev,dev2,...,dev6,test} and --mode {continuous,discrete}"
+BENCH_NEEDS_ARGS = "--split {dev,...,dev6,test} or --scene-seeds A-B, and --mode MODE"
 """What ``anyimagenav bench`` (all benchmarks) says instead of running this script."""
 
 
@@ -116,9 +121,32 @@ def _camera(text: str) -> tuple[int, int, float]:
         ) from None
 
 
+def _seeds(text: str) -> tuple[int, ...]:
+    """``"9200-9223"`` (inclusive) or ``"9200,9207"`` -> scene seeds."""
+    try:
+        if "-" in text:
+            a, b = (int(v) for v in text.split("-"))
+            if b < a:
+                raise ValueError
+            return tuple(range(a, b + 1))
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--scene-seeds must look like 9200-9223 or 9200,9207, got {text!r}"
+        ) from None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--split", choices=sorted(SPLITS), required=True)
+    ap.add_argument("--split", choices=sorted(SPLITS), default=None)
+    ap.add_argument(
+        "--scene-seeds",
+        type=_seeds,
+        default=None,
+        metavar="A-B",
+        help="scenes never used before instead of a split, e.g. 9200-9223 (inclusive) or "
+        "9200,9207: the suite's recipe on fresh seeds, labelled 'fresh'",
+    )
     ap.add_argument("--mode", choices=("continuous", "discrete"), required=True)
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument(
@@ -159,15 +187,23 @@ def main() -> None:
         "camera (hfov 60-75 deg) at eye height 1.4-1.7 m, a little pitched and rolled",
     )
     args = ap.parse_args()
+    if (args.split is None) == (args.scene_seeds is None):
+        ap.error("give one of --split and --scene-seeds")
+    if args.scene_seeds is not None:
+        args.split = "fresh"
     t0 = time.perf_counter()
-    eset = generalization_suite(
-        args.split,
-        scenes=args.scenes,
-        agent_camera=args.camera,
-        imagenav_goal_follows=not args.suite_goal_camera,
-        goal_appearance=args.goal_appearance,
-        person_photos=args.person_photos,
-    )
+    try:
+        eset = generalization_suite(
+            args.split,
+            scene_seeds=args.scene_seeds,
+            scenes=args.scenes,
+            agent_camera=args.camera,
+            imagenav_goal_follows=not args.suite_goal_camera,
+            goal_appearance=args.goal_appearance,
+            person_photos=args.person_photos,
+        )
+    except ConfigError as exc:
+        ap.error(str(exc))
     comp = Counter((r["task"], r["difficulty"]) for r in eset.records)
     n_scenes = len({r["scene_id"] for r in eset.records})
     mix = ", ".join(f"{t} {d} {n}" for (t, d), n in sorted(comp.items()))
@@ -199,7 +235,7 @@ def main() -> None:
     funnel.update(aggregate_funnel(recs))
     print(
         f"\n{args.mode} actions, config {args.config or 'default'}, {len(recs)} episodes, "
-        f"{wall:.0f} s wall with {args.workers} workers; 95 % bootstrap intervals over episodes "
+        f"{wall:.0f} s wall with {args.workers} workers; 95 % intervals over episodes "
         f"({RESAMPLES} resamples)"
     )
     print("\n".join(_table(summary)))
@@ -207,6 +243,7 @@ def main() -> None:
     print("\n".join(_funnel_table(funnel)))
     out = {
         "split": args.split,
+        "scene_seeds": list(args.scene_seeds) if args.scene_seeds else None,
         "mode": args.mode,
         "camera": list(args.camera) if args.camera else None,
         "suite_goal_camera": args.suite_goal_camera,

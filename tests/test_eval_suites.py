@@ -100,6 +100,40 @@ def test_bad_arguments():
             generalization_suite("dev", scenes=1, agent_camera=camera)  # type: ignore[arg-type]
 
 
+def test_fresh_scene_seeds_follow_the_same_recipe():
+    # One fresh seed: the same five-episode recipe as a split's first scene, labelled.
+    es = generalization_suite("fresh", scene_seeds=[9200])
+    comp = Counter((r["task"], r["difficulty"]) for r in es.records)
+    # Index 0 of the set: Instance ImageNav difficulties easy and medium, as dev's first.
+    assert comp == {
+        ("imagenav", "easy"): 1, ("imagenav", "medium"): 1, ("imagenav", "hard"): 1,
+        ("instance_imagenav", "easy"): 1, ("instance_imagenav", "medium"): 1,
+    }  # fmt: skip
+    assert {r["scene_id"] for r in es.records} == {"procedural-9200"}
+    assert {r["suite"]["split"] for r in es.records} == {"fresh"}
+    var = scene_variant(9200, 0)
+    params = es.records[0]["episode"]["scene"]["params"]
+    assert params["palette_seed"] == var.palette_seed
+    assert es.records[0]["settings"]["sensor"]["height_m"] == var.camera_height_m
+    assert sorted(r["episode_id"] for r in es.records)[0] == "procedural-9200-imagenav-s9200-00000"
+
+
+def test_fresh_scene_seeds_bad_arguments():
+    for label in ("test", "dev", ""):
+        with pytest.raises(ConfigError, match="label"):
+            generalization_suite(label, scene_seeds=[9200])
+    with pytest.raises(ConfigError, match="belong to the 'test' split"):
+        generalization_suite("fresh", scene_seeds=[9200, SPLITS["test"][3]])
+    for seeds in ([], [9200, 9200]):
+        with pytest.raises(ConfigError, match="non-empty and unique"):
+            generalization_suite("fresh", scene_seeds=seeds)
+    for bad in (-1, 2.5, True, "9200"):
+        with pytest.raises(ConfigError, match="non-negative integers"):
+            generalization_suite("fresh", scene_seeds=[bad])  # type: ignore[list-item]
+    with pytest.raises(ConfigError, match="scenes"):
+        generalization_suite("fresh", scene_seeds=[9200], scenes=2)
+
+
 def test_another_robot_camera_keeps_the_episodes():
     base = generalization_suite("dev", scenes=1)
     other = generalization_suite("dev", scenes=1, agent_camera=(320, 240, 69.0))
@@ -189,3 +223,25 @@ def test_both_splits_generate_with_the_documented_composition():
         assert len({r["episode_id"] for r in es.records}) == 60
         total += len(es.records)
     assert total >= 100
+
+
+def test_benchmark_runs_fresh_scene_seeds():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_generalization.py"
+    run = [sys.executable, str(bench), "--mode", "continuous", "--generate-only"]
+    ok = subprocess.run([*run, "--scene-seeds", "9200"], capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    assert json.loads(ok.stdout.strip().splitlines()[-1]) == {
+        "split": "fresh", "episodes": 5, "scenes": 1, "unique_ids": True,
+    }  # fmt: skip
+    for extra, why in (
+        (["--split", "dev", "--scene-seeds", "9200"], "one of --split and --scene-seeds"),
+        ([], "one of --split and --scene-seeds"),
+        (["--scene-seeds", "9201-9200"], "must look like"),
+        (["--scene-seeds", f"{TEST_SCENE_SEEDS[0]}"], "belong to the 'test' split"),
+    ):
+        bad = subprocess.run([*run, *extra], capture_output=True, text=True)
+        assert bad.returncode == 2 and why in bad.stderr, (extra, bad.stderr[-500:])

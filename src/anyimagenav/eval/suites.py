@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -277,6 +278,34 @@ def _agent_camera(camera: tuple[int, int, float] | None) -> dict[str, Any]:
     return {"width": width, "height": height, "hfov_deg": float(hfov)}
 
 
+def _seeds_of(split: str, scene_seeds: Sequence[int] | None) -> tuple[int, ...]:
+    """The scene seeds of a named split, or validated ``scene_seeds`` labelled ``split``."""
+    if scene_seeds is None:
+        if split not in SPLITS:
+            raise ConfigError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
+        return SPLITS[split]
+    if not isinstance(split, str) or not split or split in SPLITS:
+        raise ConfigError(
+            "with scene_seeds, split is the label of the new set and must not be one of "
+            f"{sorted(SPLITS)}, got {split!r}"
+        )
+    seeds: list[int] = []
+    for v in scene_seeds:
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ConfigError(f"scene_seeds must be non-negative integers, got {v!r}")
+        seeds.append(int(v))
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"scene_seeds must be non-empty and unique, got {seeds}")
+    used = {s: name for name, ss in SPLITS.items() for s in ss}
+    taken = sorted(s for s in seeds if s in used)
+    if taken:
+        raise ConfigError(
+            f"scene_seeds {taken[:5]} belong to the {used[taken[0]]!r} split; "
+            "a fresh set must not reuse the named splits' scenes"
+        )
+    return tuple(seeds)
+
+
 def generalization_suite(
     split: str,
     *,
@@ -285,6 +314,7 @@ def generalization_suite(
     imagenav_goal_follows: bool = True,
     goal_appearance: bool = False,
     person_photos: bool = False,
+    scene_seeds: Sequence[int] | None = None,
 ) -> EpisodeSet:
     """Generate the episodes of one split (deterministic; takes a few seconds per scene).
 
@@ -312,13 +342,18 @@ def generalization_suite(
             rolled (:func:`person_photo_of`), instead of the robot's camera. The goal's
             place and heading (what success is measured to) are unchanged; Instance
             ImageNav photos keep theirs. Overrides ``agent_camera``'s ImageNav photo.
+        scene_seeds: Scenes never used before instead of a named split's: the same
+            recipe on these seeds (in this order), for an unbiased check of a change
+            that was decided on the development splits. ``split`` then only labels the
+            set and must not be a named split; no seed may belong to one.
 
     Returns:
         The episode set; its ``settings`` are the run-level defaults (the action
         space is the caller's to set).
 
     Raises:
-        ConfigError: Unknown split, bad ``scenes`` or ``agent_camera``.
+        ConfigError: Unknown split, bad ``scenes``, ``agent_camera`` or
+            ``scene_seeds``.
         DegenerateInputError: A scene cannot host its episodes (the suite is broken).
     """
     from anyimagenav.sim import (
@@ -331,9 +366,7 @@ def generalization_suite(
     )
     from anyimagenav.sim.episode_file import goal_camera_to_dict
 
-    if split not in SPLITS:
-        raise ConfigError(f"split must be one of {sorted(SPLITS)}, got {split!r}")
-    seeds = SPLITS[split]
+    seeds = _seeds_of(split, scene_seeds)
     camera = _agent_camera(agent_camera)
     # ImageNav's goal photo is taken with the robot's own camera.
     imagenav_goal = (
