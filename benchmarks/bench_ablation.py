@@ -6,8 +6,8 @@ FMM, the relevance threshold theta, tau, the short memory length, no refinement,
 ``gated``, the paper's relevance gate where the default verifies every second step)
 on the same episodes, each into ``--out/<preset>/`` (so ``--resume`` continues), and
 prints one markdown table: SR, SPL, mean eps_pos / eps_head and geometry calls with
-95 % bootstrap intervals, each row's SR difference to ``full``, and the paper's
-(Table 3, HM3D val) difference for the same row. Last, one JSON object::
+95 % intervals (Wilson's for SR, the bootstrap for the rest), each row's SR difference
+to ``full``, and the paper's (Table 3, HM3D val) difference for the same row. Last, one JSON object::
 
     python benchmarks/bench_ablation.py --split test --scenes 4 --mode continuous \\
         --workers 2 --out ablation-test

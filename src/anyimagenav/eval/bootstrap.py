@@ -166,14 +166,14 @@ def ci_summary(
         entry: dict[str, Any] = {"n": len(ok), "n_errors": len(members) - len(ok)}
         for metric in CI_METRICS:
             vals = [v for v in (_value(r, metric) for r in ok) if v is not None]
+            rate = metric == "success" and bool(vals) and all(v in (0.0, 1.0) for v in vals)
             entry[metric] = {
                 stat: list(
-                    bootstrap_ci(vals, stat, level=level, n_resamples=n_resamples, seed=seed)
+                    proportion_ci(int(sum(vals)), len(vals), level=level)
+                    if rate and stat == "mean"
+                    else bootstrap_ci(vals, stat, level=level, n_resamples=n_resamples, seed=seed)
                 )
                 for stat in ("mean", "median")
             }
-            if metric == "success" and vals and all(v in (0.0, 1.0) for v in vals):
-                k = int(sum(vals))
-                entry[metric]["mean"] = list(proportion_ci(k, len(vals), level=level))
         out[name] = entry
     return out
